@@ -1,0 +1,35 @@
+"""taichi_quad: a batched 2-D quadruped simulator in Taichi (CPU and GPU).
+
+Quick start::
+
+    import taichi_quad as tq
+    tq.init(arch="cpu")                     # once, in your entry point
+    sim = tq.Simulator(n_envs=64)
+    sim.random_courses(np.random.default_rng(0))
+    sim.set_state(np.tile(sim.model.stance_q(0.4, -0.8), (64, 1)))
+    sim.step(targets)                       # one 40 ms policy step (4 PD ticks)
+
+See README.md for the coordinates, the physics and the terrain API.
+"""
+from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
+from .model import Model
+from .runtime import init
+from .terrain import (Box, CourseConfig, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
+
+__version__ = "0.1.0"
+
+
+def __getattr__(name):
+    # the simulator needs an initialised Taichi runtime only when it is used
+    if name == "Simulator":
+        from .sim import Simulator
+
+        return Simulator
+    raise AttributeError(name)
+
+
+__all__ = [
+    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "Terrain", "TerrainBatch", "CourseConfig",
+    "Box", "Gap", "Flat", "Heightfield", "generate_courses", "sdf_numpy", "JOINT_NAMES", "Q_NAMES",
+    "N_JOINTS", "N_LEGS", "N_Q",
+]

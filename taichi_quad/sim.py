@@ -1,0 +1,791 @@
+"""Batched reduced-coordinate simulator of the 2-D quadruped, written as Taichi kernels.
+
+One :class:`Simulator` holds ``n_envs`` independent robots, each on its own terrain.
+
+Dynamics (per env, 11 DoF, see :mod:`taichi_quad.config` for the coordinates)
+------------------------------------------------------------------------------
+* ``M(q) qdd = Q``: the mass matrix is assembled from per-link Jacobians; it has an
+  arrowhead structure (3 base DoF, four 2-DoF legs), so it is solved exactly by a Schur
+  complement (four 2x2 and one 3x3 inverse) instead of a dense 11x11 Cholesky.
+* ``Q`` = joint torques + gravity + contact forces (mapped by ``J^T``) - velocity-product
+  (centripetal) terms.  In 2-D there is no gyroscopic term.
+* PD at 100 Hz: ``tau = clip(Kp (q* - q) - Kd qd, +-torque_limit)`` computed at the start of
+  each PD tick and held over its substeps (``pd_dt / substeps`` each).
+* Integration: semi-implicit Euler.  Joint speeds are clipped after each update (paper
+  Alg. 2) and joint limits are enforced by stopping the joint exactly at its limit (the
+  limit holds under any torque).  The base velocity is then set from the system's linear
+  and angular momentum, which are advanced by the external impulses only; so momentum is
+  conserved to round-off in flight whatever the joints do, and joint clipping and limits act
+  as internal impulses.
+* Contacts: penalty springs on contact points (knees, shins, feet, body faces) against the
+  terrain SDF: normal spring-damper (force >= 0) and a tangential stick spring with an
+  anchor point, capped by Coulomb's mu * f_n (true static friction: no creep on a slope).
+  A body point below the surface sets ``body_contact`` (the fall signal).
+
+Shapes: every per-env array is ``(n_envs, ...)``.  Getters return NumPy copies; the
+``*_into`` methods write into any array Taichi accepts (NumPy, or a torch tensor on the
+arch's device, without a copy).
+"""
+
+import math
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import taichi as ti
+
+from .config import N_JOINTS, N_LEGS, N_Q, LidarConfig, ModelConfig
+from .model import SEG_UPPER, Model
+from .terrain import Terrain, TerrainBatch, TerrainField, generate_courses, CourseConfig
+
+RUNAWAY_SPEED = 1.0e4  # m/s or rad/s: any |qd| above this is a blow-up
+RUNAWAY_POS = 1.0e6  # m: |x| or |y| above this is a blow-up
+
+
+@ti.func
+def _perp(v):
+    return ti.Vector([-v[1], v[0]])
+
+
+@ti.func
+def _cross(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@ti.func
+def _rot(th, v):
+    c = ti.cos(th)
+    s = ti.sin(th)
+    return ti.Vector([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+@ti.data_oriented
+class Simulator:
+    """``n_envs`` quadrupeds stepped in parallel.
+
+    Parameters
+    ----------
+    n_envs: number of independent envs.
+    config: :class:`ModelConfig` (robot, joints, contact, time step).
+    lidar: :class:`LidarConfig`.
+    terrain_samples, max_boxes, max_gaps: terrain capacity per env (defaults fit the
+        paper's course from :func:`generate_courses`).
+    terrain: initial terrain: a :class:`Terrain` (copied to all envs), a
+        :class:`TerrainBatch` with ``n_envs`` rows, or ``None`` for flat ground at y = 0.
+
+    ``ti.init`` must have been called (see :func:`taichi_quad.init`); the float precision
+    is Taichi's ``default_fp``.
+    """
+
+    def __init__(self, n_envs: int, config: Optional[ModelConfig] = None, lidar: Optional[LidarConfig] = None,
+                 terrain_samples: Optional[int] = None, max_boxes: int = 8, max_gaps: int = 8,
+                 terrain: Union[None, Terrain, TerrainBatch] = None):
+        if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs: must be an integer >= 1, got {n_envs!r}")
+        self.n_envs = int(n_envs)
+        self.np_float = np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
+        self.config = config if config is not None else ModelConfig()
+        self.model = Model.from_config(self.config)
+        self.lidar_config = lidar if lidar is not None else LidarConfig()
+        cfg, m = self.config, self.model
+        N = self.n_envs
+
+        # ---- compile-time constants ----
+        self.dt = cfg.dt
+        self.substeps = cfg.substeps
+        self.pd_dt = cfg.pd_dt
+        self.l1 = cfg.upper_length
+        self.l2 = cfg.lower_length
+        self.mb = cfg.body_mass
+        self.mu_ = cfg.upper_mass
+        self.ml = cfg.lower_mass
+        self.mtot = cfg.total_mass
+        self.Ib = m.body_inertia
+        self.Iu = m.upper_inertia
+        self.Il = m.lower_inertia
+        self.g = cfg.gravity
+        self.hips = tuple(tuple(float(v) for v in h) for h in m.hips)
+        self.kp = cfg.kp
+        self.kd = cfg.kd
+        self.tau_max = cfg.torque_limit
+        self.q_lo = cfg.joint_lower
+        self.q_hi = cfg.joint_upper
+        self.v_max = cfg.joint_speed_limit
+        self.use_limits = bool(cfg.joint_limits)
+        self.use_speed = bool(cfg.speed_limits)
+        self.fixed = bool(cfg.fixed_base)
+        self.kn = cfg.contact_stiffness
+        self.cn = cfg.contact_damping
+        self.kt = cfg.friction_stiffness
+        self.ct = cfg.friction_damping
+        self.mu_leg = cfg.friction
+        self.mu_body = cfg.body_friction
+        self.n_lp = m.n_leg_points
+        self.n_bp = m.n_body_points
+        self.n_cp = m.n_contact_points
+        lc = self.lidar_config
+        self.n_rays = lc.n_rays
+        self.ray_origin = tuple(float(v) for v in lc.origin)
+        self.ray_body_frame = bool(lc.body_frame)
+        self.ray_range = float(lc.max_range)
+        self.ray_steps = int(lc.max_steps)
+        self.ray_tol = float(lc.tolerance)
+        self.ray_min_step = float(lc.min_step)
+        self.ray_refine = 12  # regula-falsi iterations after a ray steps inside the terrain
+
+        # ---- static tables ----
+        self.leg_pts = ti.Vector.field(2, float, shape=self.n_lp)  # (segment, distance)
+        self.leg_pts_lower = ti.field(ti.i32, shape=self.n_lp)
+        self.body_pts = ti.Vector.field(2, float, shape=self.n_bp)
+        self.ray_angles = ti.field(float, shape=self.n_rays)
+        self.leg_pts.from_numpy(m.leg_points.astype(self.np_float))
+        self.leg_pts_lower.from_numpy(m.lower_point_mask.astype(np.int32))
+        self.body_pts.from_numpy(m.body_points.astype(self.np_float))
+        self.ray_angles.from_numpy(lc.angles_rad.astype(self.np_float))
+
+        # ---- state (n_envs, ...) ----
+        self.q = ti.field(float, shape=(N, N_Q))
+        self.qd = ti.field(float, shape=(N, N_Q))
+        self.anchor = ti.Vector.field(2, float, shape=(N, self.n_cp))
+        self.in_contact = ti.field(ti.i32, shape=(N, self.n_cp))
+        # ---- control ----
+        self.target = ti.field(float, shape=(N, N_JOINTS))
+        self.body_force = ti.Vector.field(3, float, shape=N)  # Fx (N), Fy (N), torque (Nm)
+        # ---- outputs of the last step() / tick() ----
+        self.tau = ti.field(float, shape=(N, N_JOINTS))
+        self.tau_abs_mean = ti.field(float, shape=(N, N_JOINTS))
+        self.qdd_mean = ti.field(float, shape=(N, N_JOINTS))
+        self.qdd_sq_mean = ti.field(float, shape=(N, N_JOINTS))
+        self.contact_force = ti.Vector.field(2, float, shape=(N, self.n_cp))
+        self.foot_contact = ti.field(ti.i32, shape=(N, N_LEGS))
+        self.body_contact = ti.field(ti.i32, shape=N)
+        self.blowup = ti.field(ti.i32, shape=N)
+        self.lidar_out = ti.field(float, shape=(N, self.n_rays))
+
+        course = CourseConfig()
+        ns = terrain_samples if terrain_samples is not None else course.n_samples
+        # every contact point lies within this x-distance of the body centre
+        reach = max(cfg.body_length / 2, abs(cfg.hip_x) + cfg.upper_length + cfg.lower_length) + 0.5
+        self.terrain = TerrainField(N, ns, max_boxes, max_gaps, bound_halfwidth=reach)
+        if terrain is None:
+            terrain = Terrain.flat(0.0)
+        self.set_terrain(terrain)
+        self.blowup_count = 0  # blow-ups seen by step()/tick() since construction
+
+    # ==================================================================
+    # Public API
+    # ==================================================================
+    def _ids(self, env_ids) -> np.ndarray:
+        if env_ids is None:
+            return np.arange(self.n_envs, dtype=np.int32)
+        ids = np.asarray(env_ids)
+        if ids.dtype == bool:
+            if ids.shape != (self.n_envs,):
+                raise ValueError(f"env_ids: boolean mask must have shape ({self.n_envs},), got {ids.shape}")
+            ids = np.nonzero(ids)[0]
+        ids = ids.astype(np.int64).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.n_envs):
+            raise ValueError(f"env_ids: out of range [0, {self.n_envs})")
+        if len(np.unique(ids)) != len(ids):
+            raise ValueError("env_ids: duplicate ids")
+        return ids.astype(np.int32)
+
+    def _rows(self, name, arr, n_rows, width) -> np.ndarray:
+        a = np.asarray(arr, dtype=np.float64)
+        if a.ndim == 0:
+            raise ValueError(f"{name}: expected an array of shape ({n_rows}, {width}), got a scalar")
+        if a.ndim == 1 and n_rows == 1 and a.shape[0] == width:
+            a = a[None]
+        if a.ndim == 1 and a.shape[0] == width:
+            a = np.broadcast_to(a, (n_rows, width))
+        if a.shape != (n_rows, width):
+            raise ValueError(f"{name}: expected shape ({n_rows}, {width}), got {np.shape(arr)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: contains NaN or inf")
+        return np.ascontiguousarray(a, dtype=self.np_float)
+
+    def set_state(self, q, qd=None, env_ids=None) -> None:
+        """Set ``q`` (n, 11) and ``qd`` (n, 11, zeros if None) of the envs ``env_ids`` (all if
+        None).  Contact anchors, flags, outputs and the blow-up flag of those envs are cleared.
+        Joint angles outside the joint limits (when enforced) raise ``ValueError``."""
+        ids = self._ids(env_ids)
+        q = self._rows("q", q, len(ids), N_Q)
+        qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, len(ids), N_Q)
+        if self.use_limits:
+            lo = np.array(self.q_lo) - 1e-6
+            hi = np.array(self.q_hi) + 1e-6
+            bad = (q[:, 3:] < lo) | (q[:, 3:] > hi)
+            if bad.any():
+                r, j = np.argwhere(bad)[0]
+                raise ValueError(
+                    f"q: joint {j} of row {r} is {q[r, 3 + j]:.4f} rad, outside its limits "
+                    f"[{self.q_lo[j]}, {self.q_hi[j]}]"
+                )
+        if len(ids):
+            self._set_state(ids, q, qd)
+
+    def get_state(self, env_ids=None):
+        """NumPy copies ``(q, qd)``, each (n, 11)."""
+        ids = self._ids(env_ids)
+        return self.q.to_numpy()[ids], self.qd.to_numpy()[ids]
+
+    def state_into(self, q_out, qd_out) -> None:
+        """Write q and qd of all envs into arrays of shape (n_envs, 11) (NumPy or torch)."""
+        self._state_into(q_out, qd_out)
+
+    def set_targets(self, targets, env_ids=None) -> None:
+        """Joint position targets in radians, (n, 8) in the order hip0, knee0, ..., knee3."""
+        ids = self._ids(env_ids)
+        t = self._rows("targets", targets, len(ids), N_JOINTS)
+        if len(ids):
+            self._set_rows(self.target, ids, t)
+
+    def set_body_force(self, force, env_ids=None) -> None:
+        """An external force on the body's centre of mass, (n, 3): Fx, Fy in N and a torque in
+        Nm, applied at every substep until changed."""
+        ids = self._ids(env_ids)
+        f = self._rows("force", force, len(ids), 3)
+        if len(ids):
+            self._set_body_force(ids, f)
+
+    def set_terrain(self, terrain: Union[Terrain, TerrainBatch], env_ids=None) -> None:
+        """Give envs a new terrain: a :class:`Terrain` (copied to each) or a
+        :class:`TerrainBatch` with one row per env id."""
+        ids = self._ids(env_ids)
+        if isinstance(terrain, Terrain):
+            terrain = TerrainBatch.stack([terrain] * len(ids))
+        if not isinstance(terrain, TerrainBatch):
+            raise ValueError(f"terrain: expected a Terrain or TerrainBatch, got {type(terrain).__name__}")
+        if len(ids):
+            self.terrain.write(ids, terrain)
+
+    def random_courses(self, rng: np.random.Generator, course: CourseConfig = CourseConfig(), env_ids=None) -> TerrainBatch:
+        """Generate and install fresh random courses for ``env_ids``; returns them."""
+        ids = self._ids(env_ids)
+        batch = generate_courses(len(ids), rng, course)
+        self.set_terrain(batch, ids)
+        return batch
+
+    def step(self, targets=None, n_ticks: Optional[int] = None) -> None:
+        """Advance every env by ``n_ticks`` PD ticks (default: one policy step,
+        ``config.ticks_per_step``), optionally setting new joint targets first.
+
+        Envs flagged in :attr:`blowup_flags` are frozen until :meth:`set_state` resets them."""
+        if targets is not None:
+            self.set_targets(targets)
+        n = self.config.ticks_per_step if n_ticks is None else int(n_ticks)
+        if n < 1:
+            raise ValueError(f"n_ticks: must be >= 1, got {n_ticks}")
+        before = self._count_blowups()
+        self._advance(n)
+        self.blowup_count += self._count_blowups() - before
+
+    def tick(self, targets=None) -> None:
+        """One PD tick of ``pd_dt`` (10 ms by default)."""
+        self.step(targets, n_ticks=1)
+
+    def lidar(self) -> np.ndarray:
+        """Cast the rays; distances / max_range in [0, 1], shape (n_envs, n_rays)."""
+        self._lidar()
+        return self.lidar_out.to_numpy()
+
+    def lidar_into(self, out) -> None:
+        """Cast the rays and write (n_envs, n_rays) normalised distances into ``out``."""
+        self._lidar()
+        self._copy2(self.lidar_out, out)
+
+    def sdf(self, points, env_ids=None):
+        """Terrain SDF of envs ``env_ids`` at ``points`` (n, k, 2): (distance (n, k), normal (n, k, 2))."""
+        ids = self._ids(env_ids)
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim != 3 or p.shape[0] != len(ids) or p.shape[2] != 2:
+            raise ValueError(f"points: expected shape ({len(ids)}, k, 2), got {p.shape}")
+        d = np.zeros(p.shape[:2], dtype=self.np_float)
+        n = np.zeros(p.shape, dtype=self.np_float)
+        self._sdf(ids, np.ascontiguousarray(p, dtype=self.np_float), d, n)
+        return d, n
+
+    # ---- outputs (NumPy copies) ----
+    @property
+    def foot_contacts(self) -> np.ndarray:
+        """(n_envs, 4) bool: a lower-leg contact point touches the terrain (last substep)."""
+        return self.foot_contact.to_numpy().astype(bool)
+
+    @property
+    def body_contacts(self) -> np.ndarray:
+        """(n_envs,) bool: a body point touched the terrain at any substep of the last call."""
+        return self.body_contact.to_numpy().astype(bool)
+
+    @property
+    def torques(self) -> np.ndarray:
+        """(n_envs, 8) joint torques (Nm) applied in the last PD tick."""
+        return self.tau.to_numpy()
+
+    @property
+    def mean_abs_torques(self) -> np.ndarray:
+        """(n_envs, 8) mean |torque| (Nm) over the PD ticks of the last call."""
+        return self.tau_abs_mean.to_numpy()
+
+    @property
+    def joint_accelerations(self) -> np.ndarray:
+        """(n_envs, 8) mean joint acceleration (rad/s^2) over the last call: delta qd / time."""
+        return self.qdd_mean.to_numpy()
+
+    @property
+    def joint_acceleration_sq(self) -> np.ndarray:
+        """(n_envs, 8) mean over the substeps of the last call of the squared joint
+        acceleration (rad^2/s^4), with qdd = (qd_new - qd_old) / dt per substep."""
+        return self.qdd_sq_mean.to_numpy()
+
+    @property
+    def contact_forces(self) -> np.ndarray:
+        """(n_envs, n_contact_points, 2) world-frame contact forces (N) at the last substep;
+        points are leg-major (leg 0: knee, shin, foot; ...) then the body points."""
+        return self.contact_force.to_numpy()
+
+    @property
+    def blowup_flags(self) -> np.ndarray:
+        """(n_envs,) bool: the env's state became non-finite or ran away; it is frozen at its
+        last good state until set_state resets it."""
+        return self.blowup.to_numpy().astype(bool)
+
+    def _count_blowups(self) -> int:
+        return int(self._sum_i32(self.blowup))
+
+    # ==================================================================
+    # Kernels: small helpers
+    # ==================================================================
+    @ti.kernel
+    def _sum_i32(self, f: ti.template()) -> ti.i32:
+        s = 0
+        for i in f:
+            s += f[i]
+        return s
+
+    @ti.kernel
+    def _set_rows(self, f: ti.template(), ids: ti.types.ndarray(), vals: ti.types.ndarray()):
+        for r, j in ti.ndrange(ids.shape[0], vals.shape[1]):
+            f[ids[r], j] = vals[r, j]
+
+    @ti.kernel
+    def _set_body_force(self, ids: ti.types.ndarray(), vals: ti.types.ndarray()):
+        for r in range(ids.shape[0]):
+            self.body_force[ids[r]] = ti.Vector([vals[r, 0], vals[r, 1], vals[r, 2]])
+
+    @ti.kernel
+    def _copy2(self, f: ti.template(), out: ti.types.ndarray()):
+        for i, j in f:
+            out[i, j] = f[i, j]
+
+    @ti.kernel
+    def _state_into(self, q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
+        for e, i in self.q:
+            q_out[e, i] = self.q[e, i]
+            qd_out[e, i] = self.qd[e, i]
+
+    @ti.kernel
+    def _set_state(self, ids: ti.types.ndarray(), q: ti.types.ndarray(), qd: ti.types.ndarray()):
+        for r in range(ids.shape[0]):
+            e = ids[r]
+            for i in range(N_Q):
+                self.q[e, i] = q[r, i]
+                self.qd[e, i] = qd[r, i]
+            for c in range(self.n_cp):
+                self.in_contact[e, c] = 0
+                self.anchor[e, c] = ti.Vector([0.0, 0.0])
+                self.contact_force[e, c] = ti.Vector([0.0, 0.0])
+            for j in range(N_JOINTS):
+                self.tau[e, j] = 0.0
+                self.tau_abs_mean[e, j] = 0.0
+                self.qdd_mean[e, j] = 0.0
+                self.qdd_sq_mean[e, j] = 0.0
+            for k in range(N_LEGS):
+                self.foot_contact[e, k] = 0
+            self.body_contact[e] = 0
+            self.blowup[e] = 0
+
+    @ti.kernel
+    def _sdf(self, ids: ti.types.ndarray(), p: ti.types.ndarray(), d: ti.types.ndarray(), n: ti.types.ndarray()):
+        for r, k in ti.ndrange(p.shape[0], p.shape[1]):
+            dd, nn = self.terrain.sdf(ids[r], ti.Vector([p[r, k, 0], p[r, k, 1]]))
+            d[r, k] = dd
+            n[r, k, 0] = nn[0]
+            n[r, k, 1] = nn[1]
+
+    # ==================================================================
+    # Physics
+    # ==================================================================
+    @ti.func
+    def _kin(self, q):
+        """Kinematics at q: K (6x4), column k = [rh, u1, u2] of leg k (hip point relative to
+        the body centre, unit vectors along the upper and lower leg), and (cos, sin) of pitch."""
+        th = q[2]
+        c = ti.cos(th)
+        s = ti.sin(th)
+        K = ti.Matrix.zero(float, 6, N_LEGS)
+        for k in ti.static(range(N_LEGS)):
+            hx = ti.static(self.hips[k][0])
+            hy = ti.static(self.hips[k][1])
+            p1 = th + q[3 + 2 * k]
+            p2 = p1 + q[4 + 2 * k]
+            K[0, k] = c * hx - s * hy
+            K[1, k] = s * hx + c * hy
+            K[2, k] = ti.sin(p1)
+            K[3, k] = -ti.cos(p1)
+            K[4, k] = ti.sin(p2)
+            K[5, k] = -ti.cos(p2)
+        return K, ti.Vector([c, s])
+
+    @ti.func
+    def _blocks(self, K):
+        """Mass-matrix blocks: A (3x3 base), B (3x8 base-joint), D (2x8: leg k's 2x2 block in
+        columns 2k, 2k+1)."""
+        A = ti.Matrix.zero(float, 3, 3)
+        B = ti.Matrix.zero(float, 3, N_JOINTS)
+        D = ti.Matrix.zero(float, 2, N_JOINTS)
+        A[0, 0] = self.mtot
+        A[1, 1] = self.mtot
+        A[2, 2] = self.Ib
+        for k in ti.static(range(N_LEGS)):
+            rh = ti.Vector([K[0, k], K[1, k]])
+            u1 = ti.Vector([K[2, k], K[3, k]])
+            u2 = ti.Vector([K[4, k], K[5, k]])
+            for link in ti.static(range(2)):
+                m = ti.static(self.mu_ if link == 0 else self.ml)
+                I = ti.static(self.Iu if link == 0 else self.Il)
+                r2 = ti.Vector([0.0, 0.0])
+                r1 = 0.5 * self.l1 * u1
+                if ti.static(link == 1):
+                    r2 = 0.5 * self.l2 * u2
+                    r1 = self.l1 * u1 + r2
+                r0 = rh + r1
+                c0 = _perp(r0)
+                c1 = _perp(r1)
+                A[0, 2] += m * c0[0]
+                A[1, 2] += m * c0[1]
+                A[2, 2] += m * c0.dot(c0) + I
+                B[0, 2 * k] += m * c1[0]
+                B[1, 2 * k] += m * c1[1]
+                B[2, 2 * k] += m * c0.dot(c1) + I
+                D[0, 2 * k] += m * c1.dot(c1) + I
+                if ti.static(link == 1):
+                    c2 = _perp(r2)
+                    B[0, 2 * k + 1] += m * c2[0]
+                    B[1, 2 * k + 1] += m * c2[1]
+                    B[2, 2 * k + 1] += m * c0.dot(c2) + I
+                    D[0, 2 * k + 1] += m * c1.dot(c2) + I
+                    D[1, 2 * k] += m * c1.dot(c2) + I
+                    D[1, 2 * k + 1] += m * c2.dot(c2) + I
+        A[2, 0] = A[0, 2]
+        A[2, 1] = A[1, 2]
+        return A, B, D
+
+    @ti.func
+    def _no_contact(self, e, c):
+        if self.in_contact[e, c]:
+            self.in_contact[e, c] = 0
+            self.contact_force[e, c] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _contact(self, e, c, p, v, mu, hbound):
+        """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
+        ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
+        F = ti.Vector([0.0, 0.0])
+        touching = 0
+        if p[1] >= hbound:
+            self._no_contact(e, c)
+        else:
+            d, n = self.terrain.sdf(e, p)
+            if d < 0.0:
+                touching = 1
+                vn = v.dot(n)
+                fn = ti.max(-self.kn * d - self.cn * vn, 0.0)
+                t = ti.Vector([n[1], -n[0]])
+                a = p
+                if self.in_contact[e, c]:
+                    a = self.anchor[e, c]
+                s = (p - a).dot(t)
+                ft = -self.kt * s - self.ct * v.dot(t)
+                fmax = mu * fn
+                if ft > fmax:  # sliding: the stick spring stretches no further than Coulomb allows
+                    ft = fmax
+                    s = -ft / self.kt
+                elif ft < -fmax:
+                    ft = -fmax
+                    s = -ft / self.kt
+                self.anchor[e, c] = p - s * t
+                F = fn * n + ft * t
+                self.in_contact[e, c] = 1
+                self.contact_force[e, c] = F
+            else:
+                self._no_contact(e, c)
+        return F, touching
+
+    @ti.func
+    def _forces(self, e, q, qd, tau, K, cs):
+        """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
+        about the body's centre of mass, lower-leg contact flags (4) and body contact."""
+        X = ti.Vector([q[0], q[1]])
+        vX = ti.Vector([qd[0], qd[1]])
+        w0 = qd[2]
+        gv = ti.Vector([0.0, self.g])
+        bf = self.body_force[e]
+        Qb = ti.Vector([bf[0], bf[1] + self.mtot * self.g, bf[2]])  # all of gravity's linear part
+        Qj = ti.Vector.zero(float, N_JOINTS)
+        Fext = ti.Vector([bf[0], bf[1] + self.mtot * self.g])
+        Text = bf[2]
+        feet = ti.Vector.zero(ti.i32, N_LEGS)
+        hbound = self.terrain.height_bound(e, q[0])
+        for k in ti.static(range(N_LEGS)):
+            ja = ti.static(3 + 2 * k)
+            rh = ti.Vector([K[0, k], K[1, k]])
+            u1 = ti.Vector([K[2, k], K[3, k]])
+            u2 = ti.Vector([K[4, k], K[5, k]])
+            w1 = w0 + qd[ja]
+            w2 = w1 + qd[ja + 1]
+            Qa = tau[2 * k]
+            Qk = tau[2 * k + 1]
+            # gravity and velocity-product (centripetal) forces at the two link centres
+            for link in ti.static(range(2)):
+                m = ti.static(self.mu_ if link == 0 else self.ml)
+                r2 = ti.Vector([0.0, 0.0])
+                r1 = 0.5 * self.l1 * u1
+                avp = -w0 * w0 * rh - w1 * w1 * r1
+                if ti.static(link == 1):
+                    r2 = 0.5 * self.l2 * u2
+                    r1 = self.l1 * u1 + r2
+                    avp = -w0 * w0 * rh - w1 * w1 * (self.l1 * u1) - w2 * w2 * r2
+                r0 = rh + r1
+                Fi = -m * avp
+                Fg = m * gv
+                F = Fi + Fg
+                Qb += ti.Vector([Fi[0], Fi[1], _cross(r0, F)])
+                Text += _cross(r0, Fg)
+                Qa += _cross(r1, F)
+                Qk += _cross(r2, F)
+            # contacts: knee, shin, foot
+            for j in range(self.n_lp):
+                lp = self.leg_pts[j]
+                r2 = ti.Vector([0.0, 0.0])
+                r1 = lp[1] * u1
+                if int(lp[0]) != SEG_UPPER:
+                    r2 = lp[1] * u2
+                    r1 = self.l1 * u1 + r2
+                r0 = rh + r1
+                v = vX + w0 * _perp(r0) + qd[ja] * _perp(r1) + qd[ja + 1] * _perp(r2)
+                F, touching = self._contact(e, k * self.n_lp + j, X + r0, v, self.mu_leg, hbound)
+                if touching:
+                    Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
+                    Fext += F
+                    Text += _cross(r0, F)
+                    Qa += _cross(r1, F)
+                    Qk += _cross(r2, F)
+                    if self.leg_pts_lower[j]:
+                        feet[k] = 1
+            Qj[2 * k] = Qa
+            Qj[2 * k + 1] = Qk
+        body = 0
+        for j in range(self.n_bp):
+            bp = self.body_pts[j]
+            r0 = ti.Vector([cs[0] * bp[0] - cs[1] * bp[1], cs[1] * bp[0] + cs[0] * bp[1]])
+            v = vX + w0 * _perp(r0)
+            F, touching = self._contact(e, N_LEGS * self.n_lp + j, X + r0, v, self.mu_body, hbound)
+            if touching:
+                Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
+                Fext += F
+                Text += _cross(r0, F)
+                body = 1
+        return Qb, Qj, Fext, Text, feet, body
+
+    @ti.func
+    def _solve(self, A, B, D, Qb, Qj):
+        """Exact solve of the arrowhead system [[A, B], [B^T, blockdiag(D_k)]] a = [Qb, Qj]."""
+        S = A
+        r = Qb
+        Dinv = ti.Matrix.zero(float, 2, N_JOINTS)
+        for k in ti.static(range(N_LEGS)):
+            Dk = ti.Matrix([[D[0, 2 * k], D[0, 2 * k + 1]], [D[1, 2 * k], D[1, 2 * k + 1]]])
+            Di = Dk.inverse()
+            Bk = ti.Matrix([[B[i, 2 * k], B[i, 2 * k + 1]] for i in ti.static(range(3))])
+            BD = Bk @ Di
+            S -= BD @ Bk.transpose()
+            r -= BD @ ti.Vector([Qj[2 * k], Qj[2 * k + 1]])
+            for i in ti.static(range(2)):
+                Dinv[i, 2 * k] = Di[i, 0]
+                Dinv[i, 2 * k + 1] = Di[i, 1]
+        ab = ti.Vector([0.0, 0.0, 0.0])
+        if ti.static(not self.fixed):
+            ab = S.inverse() @ r
+        aj = ti.Vector.zero(float, N_JOINTS)
+        for k in ti.static(range(N_LEGS)):
+            rk = ti.Vector([Qj[2 * k], Qj[2 * k + 1]])
+            for i in ti.static(range(3)):
+                rk[0] -= B[i, 2 * k] * ab[i]
+                rk[1] -= B[i, 2 * k + 1] * ab[i]
+            aj[2 * k] = Dinv[0, 2 * k] * rk[0] + Dinv[0, 2 * k + 1] * rk[1]
+            aj[2 * k + 1] = Dinv[1, 2 * k] * rk[0] + Dinv[1, 2 * k + 1] * rk[1]
+        return ab, aj
+
+    @ti.func
+    def _substep(self, e, q, qd, tau, K, cs, A, B, D):
+        """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
+        at q; the same quantities at the new q are returned for the next substep."""
+        dt = self.dt
+        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs)
+        vb = ti.Vector([qd[0], qd[1], qd[2]])
+        vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
+        pb = A @ vb + B @ vj  # linear momentum (2) and angular momentum about the body centre
+        ab, aj = self._solve(A, B, D, Qb, Qj)
+        vb_new = vb + dt * ab
+        vj_new = vj + dt * aj
+        for j in ti.static(range(N_JOINTS)):
+            v = vj_new[j]
+            if ti.static(self.use_speed):
+                v = ti.min(ti.max(v, -self.v_max[j]), self.v_max[j])
+            if ti.static(self.use_limits):
+                qj = q[3 + j]
+                if qj + dt * v > self.q_hi[j]:
+                    v = ti.min(v, ti.max((self.q_hi[j] - qj) / dt, 0.0))
+                if qj + dt * v < self.q_lo[j]:
+                    v = ti.max(v, ti.min((self.q_lo[j] - qj) / dt, 0.0))
+            vj_new[j] = v
+        q_new = q
+        qd_new = qd
+        for j in ti.static(range(N_JOINTS)):
+            q_new[3 + j] = q[3 + j] + dt * vj_new[j]
+            qd_new[3 + j] = vj_new[j]
+        if ti.static(not self.fixed):
+            for i in ti.static(range(3)):
+                q_new[i] = q[i] + dt * vb_new[i]
+        K1, cs1 = self._kin(q_new)
+        A1, B1, D1 = self._blocks(K1)
+        if ti.static(not self.fixed):
+            # base velocity from momentum advanced by the external impulses only
+            P = ti.Vector([pb[0], pb[1]]) + dt * Fext
+            L = pb[2] + dt * Text - dt * _cross(ti.Vector([vb_new[0], vb_new[1]]), P)
+            vb_proj = A1.inverse() @ (ti.Vector([P[0], P[1], L]) - B1 @ vj_new)
+            for i in ti.static(range(3)):
+                qd_new[i] = vb_proj[i]
+        else:
+            for i in ti.static(range(3)):
+                qd_new[i] = 0.0
+        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+
+    @ti.kernel
+    def _advance(self, n_ticks: ti.i32):
+        for e in range(self.n_envs):
+            if self.blowup[e] == 0:
+                q = ti.Vector([self.q[e, i] for i in ti.static(range(N_Q))])
+                qd = ti.Vector([self.qd[e, i] for i in ti.static(range(N_Q))])
+                q0 = q
+                qd0 = qd
+                K, cs = self._kin(q)
+                A, B, D = self._blocks(K)
+                tau = ti.Vector.zero(float, N_JOINTS)
+                tau_abs = ti.Vector.zero(float, N_JOINTS)
+                qdd_sq = ti.Vector.zero(float, N_JOINTS)
+                feet = ti.Vector.zero(ti.i32, N_LEGS)
+                body = 0
+                bad = 0
+                for _t in range(n_ticks):
+                    if bad == 0:
+                        for j in ti.static(range(N_JOINTS)):
+                            u = self.kp[j] * (self.target[e, j] - q[3 + j]) - self.kd[j] * qd[3 + j]
+                            tau[j] = ti.min(ti.max(u, -self.tau_max[j]), self.tau_max[j])
+                            tau_abs[j] += ti.abs(tau[j])
+                        for _s in range(self.substeps):
+                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(e, q, qd, tau, K, cs, A, B, D)
+                            for j in ti.static(range(N_JOINTS)):
+                                a = (qd_new[3 + j] - qd[3 + j]) / self.dt
+                                qdd_sq[j] += a * a
+                            q = q_new
+                            qd = qd_new
+                            K = K1
+                            cs = cs1
+                            A = A1
+                            B = B1
+                            D = D1
+                            feet = f
+                            body = body | b
+                        for i in ti.static(range(N_Q)):
+                            # NaN fails every comparison, so this also catches NaN
+                            if not (ti.abs(qd[i]) < RUNAWAY_SPEED):
+                                bad = 1
+                        if not (ti.abs(q[0]) < RUNAWAY_POS and ti.abs(q[1]) < RUNAWAY_POS):
+                            bad = 1
+                if bad:
+                    q = q0
+                    qd = qd0
+                    self.blowup[e] = 1
+                for i in ti.static(range(N_Q)):
+                    self.q[e, i] = q[i]
+                    self.qd[e, i] = qd[i]
+                T = n_ticks * self.pd_dt
+                ns = n_ticks * self.substeps
+                for j in ti.static(range(N_JOINTS)):
+                    self.tau[e, j] = tau[j]
+                    self.tau_abs_mean[e, j] = tau_abs[j] / n_ticks
+                    self.qdd_mean[e, j] = (qd[3 + j] - qd0[3 + j]) / T
+                    self.qdd_sq_mean[e, j] = qdd_sq[j] / ns
+                for k in ti.static(range(N_LEGS)):
+                    self.foot_contact[e, k] = feet[k]
+                self.body_contact[e] = body
+
+    @ti.kernel
+    def _lidar(self):
+        for e, r in ti.ndrange(self.n_envs, self.n_rays):
+            th = self.q[e, 2]
+            X = ti.Vector([self.q[e, 0], self.q[e, 1]])
+            ang = self.ray_angles[r]
+            o = X + ti.Vector([self.ray_origin[0], self.ray_origin[1]])
+            if ti.static(self.ray_body_frame):
+                ang += th
+                o = X + _rot(th, ti.Vector([self.ray_origin[0], self.ray_origin[1]]))
+            dirv = ti.Vector([ti.cos(ang), ti.sin(ang)])
+            R = self.ray_range
+            t = 0.0
+            # skip straight down to the terrain's local height bound: nothing is hit above it
+            hb = self.terrain.height_bound(e, o[0])
+            if dirv[1] < 0.0 and o[1] > hb:
+                reach = self.terrain.bound_halfwidth / ti.max(ti.abs(dirv[0]), 1e-6)
+                t = ti.min(ti.min((o[1] - hb) / -dirv[1], reach), R)
+            lo = t
+            dlo = 0.0
+            res = R
+            for _it in range(self.ray_steps):
+                d, _n = self.terrain.sdf(e, o + t * dirv)
+                if d < self.ray_tol:
+                    res = t
+                    if d < 0.0 and t > 0.0:
+                        # stepped inside: regula falsi (Illinois) on [lo, t], exact on flat pieces
+                        a = lo
+                        fa = dlo
+                        b = t
+                        fb = d
+                        side = 0
+                        for _b in range(self.ray_refine):
+                            mid = b - fb * (b - a) / (fb - fa)
+                            dm, _nm = self.terrain.sdf(e, o + mid * dirv)
+                            if ti.abs(dm) < self.ray_tol * 0.1:
+                                a = mid
+                                b = mid
+                                break
+                            if dm < 0.0:
+                                b = mid
+                                fb = dm
+                                if side == -1:
+                                    fa *= 0.5
+                                side = -1
+                            else:
+                                a = mid
+                                fa = dm
+                                if side == 1:
+                                    fb *= 0.5
+                                side = 1
+                        res = 0.5 * (a + b)
+                    break
+                if t >= R:
+                    break
+                lo = t
+                dlo = d
+                t = ti.min(t + ti.max(d, self.ray_min_step), R)
+            self.lidar_out[e, r] = ti.min(res, R) / R
