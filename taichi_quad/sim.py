@@ -623,7 +623,33 @@ class Simulator:
                 rk[1] -= B[i, 2 * k + 1] * ab[i]
             aj[2 * k] = Dinv[0, 2 * k] * rk[0] + Dinv[0, 2 * k + 1] * rk[1]
             aj[2 * k + 1] = Dinv[1, 2 * k] * rk[0] + Dinv[1, 2 * k + 1] * rk[1]
-        return ab, aj
+        Sinv = ti.Matrix.zero(float, 3, 3)
+        if ti.static(not self.fixed):
+            Sinv = S.inverse()
+        return ab, aj, Sinv, Dinv
+
+    @ti.func
+    def _joint_response(self, k: ti.template(), i: ti.template(), B, Sinv, Dinv):
+        """Column 3 + 2k + i of M^-1: the velocity change of all 11 DoF per unit generalised
+        impulse on joint (leg k, 0 = hip / 1 = knee), from the factors of :meth:`_solve`."""
+        d0 = Dinv[0, 2 * k + i]
+        d1 = Dinv[1, 2 * k + i]
+        r = ti.Vector([-(B[m, 2 * k] * d0 + B[m, 2 * k + 1] * d1) for m in ti.static(range(3))])
+        ab = Sinv @ r
+        x = ti.Vector.zero(float, N_Q)
+        for m in ti.static(range(3)):
+            x[m] = ab[m]
+        for leg in ti.static(range(N_LEGS)):
+            r0 = -(B[0, 2 * leg] * ab[0] + B[1, 2 * leg] * ab[1] + B[2, 2 * leg] * ab[2])
+            r1 = -(B[0, 2 * leg + 1] * ab[0] + B[1, 2 * leg + 1] * ab[1] + B[2, 2 * leg + 1] * ab[2])
+            if ti.static(leg == k):
+                if ti.static(i == 0):
+                    r0 += 1.0
+                else:
+                    r1 += 1.0
+            x[3 + 2 * leg] = Dinv[0, 2 * leg] * r0 + Dinv[0, 2 * leg + 1] * r1
+            x[4 + 2 * leg] = Dinv[1, 2 * leg] * r0 + Dinv[1, 2 * leg + 1] * r1
+        return x
 
     @ti.func
     def _substep(self, e, q, qd, tau, K, cs, A, B, D):
@@ -634,20 +660,43 @@ class Simulator:
         vb = ti.Vector([qd[0], qd[1], qd[2]])
         vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
         pb = A @ vb + B @ vj  # linear momentum (2) and angular momentum about the body centre
-        ab, aj = self._solve(A, B, D, Qb, Qj)
-        vb_new = vb + dt * ab
-        vj_new = vj + dt * aj
+        ab, aj, Sinv, Dinv = self._solve(A, B, D, Qb, Qj)
+        vel = ti.Vector.zero(float, N_Q)
+        for i in ti.static(range(3)):
+            vel[i] = vb[i] + dt * ab[i]
         for j in ti.static(range(N_JOINTS)):
-            v = vj_new[j]
-            if ti.static(self.use_speed):
-                v = ti.min(ti.max(v, -self.v_max[j]), self.v_max[j])
-            if ti.static(self.use_limits):
-                qj = q[3 + j]
-                if qj + dt * v > self.q_hi[j]:
-                    v = ti.min(v, ti.max((self.q_hi[j] - qj) / dt, 0.0))
-                if qj + dt * v < self.q_lo[j]:
-                    v = ti.max(v, ti.min((self.q_lo[j] - qj) / dt, 0.0))
-            vj_new[j] = v
+            vel[3 + j] = vj[j] + dt * aj[j]
+        if ti.static(self.use_speed or self.use_limits):
+            # Allowed joint-speed interval: the speed limit (paper Alg. 2) and the speed that
+            # lands the joint exactly on its position limit.  Violations are removed by
+            # impulses along the joint (internal: momentum is kept; inelastic: energy can only
+            # drop), two projected Gauss-Seidel sweeps, then an exact clamp of the remainder.
+            vlo = ti.Vector.zero(float, N_JOINTS)
+            vhi = ti.Vector.zero(float, N_JOINTS)
+            for j in ti.static(range(N_JOINTS)):
+                lo = -1.0e30
+                hi = 1.0e30
+                if ti.static(self.use_speed):
+                    lo = -self.v_max[j]
+                    hi = self.v_max[j]
+                if ti.static(self.use_limits):
+                    hi = ti.min(hi, ti.max((self.q_hi[j] - q[3 + j]) / dt, 0.0))
+                    lo = ti.max(lo, ti.min((self.q_lo[j] - q[3 + j]) / dt, 0.0))
+                vlo[j] = lo
+                vhi[j] = hi
+            for _sweep in range(2):
+                for k in ti.static(range(N_LEGS)):
+                    for i in ti.static(range(2)):
+                        j = ti.static(2 * k + i)
+                        cur = vel[3 + j]
+                        tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
+                        if tgt != cur:
+                            x = self._joint_response(k, i, B, Sinv, Dinv)
+                            vel += (tgt - cur) / x[3 + j] * x
+            for j in ti.static(range(N_JOINTS)):
+                vel[3 + j] = ti.min(ti.max(vel[3 + j], vlo[j]), vhi[j])
+        vb_new = ti.Vector([vel[0], vel[1], vel[2]])
+        vj_new = ti.Vector([vel[3 + j] for j in ti.static(range(N_JOINTS))])
         q_new = q
         qd_new = qd
         for j in ti.static(range(N_JOINTS)):

@@ -1,0 +1,177 @@
+"""Terrain SDF primitives, the course generator and the LiDAR against analytic values."""
+import math
+
+import numpy as np
+import pytest
+
+import taichi_quad as tq
+from taichi_quad.terrain import height_bounds
+
+pytestmark = pytest.mark.usefixtures("f64")
+
+
+def _sdf(terrain, pts):
+    sim = tq.Simulator(1, tq.ModelConfig(), terrain=terrain)
+    d, n = sim.sdf(np.asarray(pts, dtype=float)[None])
+    return d[0], n[0]
+
+
+def test_flat_and_sloped_heightfield_sdf():
+    pts = np.array([[0.0, 2.0], [3.0, -0.5], [-50.0, 1.0], [80.0, 0.25]])
+    d, n = _sdf(tq.Terrain.flat(0.0), pts)
+    assert np.allclose(d, pts[:, 1], atol=1e-12)
+    assert np.allclose(n, [[0, 1]] * 4)
+    slope = 0.3
+    xs = np.linspace(-10, 10, 41)
+    t = tq.Terrain(heights=slope * xs, x0=-10, dx=0.5)
+    p = np.array([[1.0, 2.0], [-3.0, -4.0]])
+    d, n = _sdf(t, p)
+    exact = (p[:, 1] - slope * p[:, 0]) / math.sqrt(1 + slope**2)
+    assert np.allclose(d, exact, atol=1e-12)
+    assert np.allclose(n, np.tile([-slope, 1.0], (2, 1)) / math.sqrt(1 + slope**2))
+
+
+def test_box_sdf_inside_outside_and_corner():
+    t = tq.Terrain.from_primitives([tq.Flat(-10.0), tq.Box(0.0, 2.0, 0.0, 1.0)])
+    pts = np.array([[1.0, 1.5], [3.0, 0.5], [3.0, 2.0], [1.0, 0.9], [0.1, 0.5], [-1.0, -1.0]])
+    d, n = _sdf(t, pts)
+    expected = [0.5, 1.0, math.sqrt(2), -0.1, -0.1, math.sqrt(2)]
+    assert np.allclose(d, expected, atol=1e-12)
+    assert np.allclose(n[0], [0, 1]) and np.allclose(n[1], [1, 0])
+    assert np.allclose(n[2], [1 / math.sqrt(2)] * 2) and np.allclose(n[3], [0, 1]) and np.allclose(n[4], [-1, 0])
+
+
+def test_gap_sdf_walls_and_floor():
+    t = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Gap(0.0, 2.0, -5.0)])
+    pts = np.array([[1.0, -1.0], [0.2, -3.0], [1.0, -4.8], [1.0, -6.0], [-1.0, -0.5], [3.0, 1.0]])
+    d, n = _sdf(t, pts)
+    # inside the pit: distance to the nearest wall or the floor; below the floor: solid
+    expected = [1.0, 0.2, 0.2, -1.0, -0.5, 1.0]
+    assert np.allclose(d, expected, atol=1e-12)
+    assert np.allclose(n[1], [1, 0]) and np.allclose(n[2], [0, 1])
+
+
+def test_taichi_sdf_matches_numpy_twin_on_random_courses():
+    rng = np.random.default_rng(3)
+    batch = tq.generate_courses(3, rng, tq.CourseConfig())
+    sim = tq.Simulator(3, terrain=batch)
+    pts = np.stack([rng.uniform(-5, 100, (3, 400)), rng.uniform(-6, 4, (3, 400))], -1)
+    d, _ = sim.sdf(pts)
+    for i in range(3):
+        ref = tq.sdf_numpy(batch[i], pts[i])[0]
+        assert np.allclose(d[i], ref, atol=1e-9)
+
+
+def test_course_generator_layout():
+    cfg = tq.CourseConfig()
+    batch = tq.generate_courses(200, np.random.default_rng(0), cfg)
+    assert batch.n == 200
+    n_obst = batch.n_boxes + batch.n_gaps
+    assert np.all(n_obst == 5)
+    assert 0.3 < batch.n_gaps.mean() / 5 < 0.7  # both kinds occur
+    assert abs(cfg.length - 93.33) < 0.01
+    # flat start pad, and rough ground elsewhere
+    xs = batch.x0[0] + batch.dx[0] * np.arange(batch.heights.shape[1])
+    pad = xs < cfg.start_pad
+    assert np.all(batch.heights[:, pad] == 0.0)
+    assert batch.heights[:, ~pad].std() > 0.05
+    widths = np.concatenate([batch.gaps[i, : batch.n_gaps[i], 1] - batch.gaps[i, : batch.n_gaps[i], 0] for i in range(200)])
+    assert widths.min() >= cfg.gap_width[0] and widths.max() <= cfg.gap_width[1]
+    flat = tq.generate_courses(4, np.random.default_rng(0), tq.CourseConfig(rough=False))
+    assert np.all(flat.heights == 0.0)
+    # fresh randomness: two draws differ
+    again = tq.generate_courses(200, np.random.default_rng(1), cfg)
+    assert not np.allclose(again.heights, batch.heights)
+
+
+def test_height_bound_is_an_upper_bound():
+    rng = np.random.default_rng(5)
+    batch = tq.generate_courses(4, rng, tq.CourseConfig())
+    hb = height_bounds(batch.heights, batch.x0, batch.dx, batch.boxes, batch.n_boxes, 10.0)
+    for i in range(4):
+        t = batch[i]
+        xs = t.x0 + t.dx * np.arange(len(t.heights))
+        for j in range(0, len(xs), 7):
+            probe_x = xs[j] + rng.uniform(-10.0, 10.0, 200)
+            ys = np.linspace(-3, 6, 200)
+            P = np.stack(np.meshgrid(probe_x, ys), -1).reshape(-1, 2)
+            solid = P[t.sdf(P) < 0]
+            if len(solid):
+                assert solid[:, 1].max() <= hb[i, j] + 1e-9
+
+
+def _level_robot(sim, y):
+    q = np.zeros(11)
+    q[1] = y
+    q[3::2] = 0.4
+    q[4::2] = -0.8
+    sim.set_state(np.tile(q, (sim.n_envs, 1)))
+
+
+def test_lidar_flat_ground_matches_analytic_distance():
+    lc = tq.LidarConfig()
+    sim = tq.Simulator(1, lidar=lc, terrain=tq.Terrain.flat(0.0))
+    h = 7.0
+    _level_robot(sim, h)
+    d = sim.lidar()[0] * lc.max_range
+    oy = h + lc.origin[1]
+    exact = np.minimum(oy / np.sin(-lc.angles_rad), lc.max_range)
+    assert np.all(np.abs(d - exact) < 1e-3), np.abs(d - exact).max()
+    assert np.any(exact == lc.max_range) and np.any(exact < lc.max_range)  # both cases tested
+
+
+def test_lidar_box_face_and_pitch():
+    lc = tq.LidarConfig(n_rays=9, angle_min=-40, angle_max=-5)
+    ox = lc.origin[0]
+    box_x = ox + 3.0
+    t = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Box(box_x, box_x + 2.0, -1.0, 6.0)])
+    sim = tq.Simulator(1, lidar=lc, terrain=t)
+    _level_robot(sim, 5.0)
+    d = sim.lidar()[0] * lc.max_range
+    oy = 5.0 + lc.origin[1]
+    ang = lc.angles_rad
+    # each ray hits the box's left face (x = box_x) if it is still above the top there, else
+    # the box top (y = 6 is above the origin, so never) or the ground before the box
+    t_face = 3.0 / np.cos(ang)
+    y_face = oy + t_face * np.sin(ang)
+    t_ground = oy / np.sin(-ang)
+    exact = np.where(y_face > 0.0, t_face, t_ground)
+    exact = np.minimum(exact, lc.max_range)
+    assert np.all(np.abs(d - exact) < 1e-3), np.abs(d - exact).max()
+    # pitch the body: body-frame rays turn with it
+    q, _ = sim.get_state()
+    q[0, 2] = -0.2
+    sim.set_state(q)
+    d2 = sim.lidar()[0] * lc.max_range
+    o = np.array([q[0, 0], q[0, 1]]) + np.array([[math.cos(-0.2), -math.sin(-0.2)], [math.sin(-0.2), math.cos(-0.2)]]) @ np.array(lc.origin)
+    a = ang - 0.2
+    t_face = (box_x - o[0]) / np.cos(a)
+    y_face = o[1] + t_face * np.sin(a)
+    exact2 = np.minimum(np.where(y_face > 0.0, t_face, o[1] / np.sin(-a)), lc.max_range)
+    assert np.all(np.abs(d2 - exact2) < 1e-3)
+
+
+def test_lidar_sees_a_gap_as_deeper():
+    lc = tq.LidarConfig()
+    flat = tq.Simulator(1, lidar=lc, terrain=tq.Terrain.flat(0.0))
+    ox = lc.origin[0]
+    pit = tq.Simulator(1, lidar=lc, terrain=tq.Terrain.from_primitives([tq.Flat(0.0), tq.Gap(ox + 4, ox + 8, -8.0)]))
+    for s in (flat, pit):
+        _level_robot(s, 5.0)
+    a, b = flat.lidar()[0], pit.lidar()[0]
+    assert np.all(b >= a - 1e-6) and np.any(b > a + 0.05)
+
+
+def test_set_terrain_per_env_and_capacity_errors():
+    sim = tq.Simulator(3, max_boxes=2, max_gaps=2)
+    t = tq.Terrain.from_primitives([tq.Flat(1.0), tq.Box(0.0, 1.0, 0.0, 3.0)])
+    sim.set_terrain(t, env_ids=[1])
+    d, _ = sim.sdf(np.array([[[0.5, 4.0]]] * 3))
+    assert np.allclose(d[:, 0], [4.0, 1.0, 4.0])
+    too_many = tq.Terrain.from_primitives([tq.Box(i, i + 0.5, 0, 1) for i in range(3)])
+    with pytest.raises(ValueError, match="boxes"):
+        sim.set_terrain(too_many, env_ids=[0])
+    with pytest.raises(ValueError, match="samples"):
+        sim.set_terrain(tq.Terrain(heights=np.zeros(10_000), dx=0.1), env_ids=[0])
+    with pytest.raises(ValueError, match="boxes"):
+        tq.Terrain(heights=[0, 0], boxes=[[1.0, 0.0, 0.0, 1.0]])
