@@ -14,7 +14,7 @@ See README.md for the coordinates, the physics and the terrain API.
 from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
 from .model import Model
 from .runtime import init
-from .terrain import (Box, CourseConfig, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
+from .terrain import (Box, CourseConfig, CoursePool, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
 
 __version__ = "0.1.0"
 
@@ -29,7 +29,7 @@ def __getattr__(name):
 
 
 __all__ = [
-    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "Terrain", "TerrainBatch", "CourseConfig",
+    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool",
     "Box", "Gap", "Flat", "Heightfield", "generate_courses", "sdf_numpy", "JOINT_NAMES", "Q_NAMES",
     "N_JOINTS", "N_LEGS", "N_Q",
 ]

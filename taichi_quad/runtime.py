@@ -12,7 +12,10 @@ def init(arch: str = "cpu", fp64: bool = False, threads: int | None = None, debu
 
     arch: "cpu" or "gpu" (or a specific GPU backend name).  fp64: use float64 everywhere.
     ``advanced_optimization=False`` cuts the compile time of the large physics kernel
-    several-fold with no measured runtime loss; ``fast_math=False`` keeps NaN checks honest.
+    several-fold with no measured runtime loss; ``fast_math=False`` keeps NaN checks honest;
+    ``make_cpu_multithreading_loop=False``: Taichi 1.7's CPU pass that blocks range-fors per
+    thread gives each thread at least 512 iterations, so up to ~1000 envs ran on one core
+    (measured: 512 envs, CPU time / wall time 1.00 with it, 1.87 without).
     """
     if arch not in _ARCHS:
         raise ValueError(f"arch: expected one of {sorted(_ARCHS)}, got {arch!r}")
@@ -21,6 +24,7 @@ def init(arch: str = "cpu", fp64: bool = False, threads: int | None = None, debu
         default_fp=ti.f64 if fp64 else ti.f32,
         advanced_optimization=False,
         fast_math=False,
+        make_cpu_multithreading_loop=False,
         random_seed=seed,
         debug=debug,
         log_level=ti.WARN,

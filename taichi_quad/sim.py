@@ -35,7 +35,7 @@ import taichi as ti
 
 from .config import N_JOINTS, N_LEGS, N_Q, LidarConfig, ModelConfig
 from .model import SEG_UPPER, Model
-from .terrain import Terrain, TerrainBatch, TerrainField, generate_courses, CourseConfig
+from .terrain import CourseConfig, CoursePool, Terrain, TerrainBatch, TerrainField, generate_courses
 
 RUNAWAY_SPEED = 1.0e4  # m/s or rad/s: any |qd| above this is a blow-up
 RUNAWAY_POS = 1.0e6  # m: |x| or |y| above this is a blow-up
@@ -72,16 +72,23 @@ class Simulator:
     terrain: initial terrain: a :class:`Terrain` (copied to all envs), a
         :class:`TerrainBatch` with ``n_envs`` rows, or ``None`` for flat ground at y = 0.
 
+    serial: run the env loop on one thread (default: only for n_envs <= 8, where a parallel
+        launch's dispatch cost exceeds the work).
+
     ``ti.init`` must have been called (see :func:`taichi_quad.init`); the float precision
     is Taichi's ``default_fp``.
     """
 
     def __init__(self, n_envs: int, config: Optional[ModelConfig] = None, lidar: Optional[LidarConfig] = None,
                  terrain_samples: Optional[int] = None, max_boxes: int = 8, max_gaps: int = 8,
-                 terrain: Union[None, Terrain, TerrainBatch] = None):
+                 terrain: Union[None, Terrain, TerrainBatch] = None, serial: Optional[bool] = None):
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs: must be an integer >= 1, got {n_envs!r}")
         self.n_envs = int(n_envs)
+        self.serial = bool(self.n_envs <= 8 if serial is None else serial)
+        # Taichi's CPU range-for hands out big chunks by default (one thread did all the work
+        # at 512 envs); small chunks balance the envs over the threads
+        self.block_dim = 8
         self.np_float = np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
         self.config = config if config is not None else ModelConfig()
         self.model = Model.from_config(self.config)
@@ -225,8 +232,13 @@ class Simulator:
 
     def get_state(self, env_ids=None):
         """NumPy copies ``(q, qd)``, each (n, 11)."""
+        q = np.empty((self.n_envs, N_Q), self.np_float)
+        qd = np.empty((self.n_envs, N_Q), self.np_float)
+        self._state_into(q, qd)
+        if env_ids is None:
+            return q, qd
         ids = self._ids(env_ids)
-        return self.q.to_numpy()[ids], self.qd.to_numpy()[ids]
+        return q[ids], qd[ids]
 
     def state_into(self, q_out, qd_out) -> None:
         """Write q and qd of all envs into arrays of shape (n_envs, 11) (NumPy or torch)."""
@@ -258,12 +270,22 @@ class Simulator:
         if len(ids):
             self.terrain.write(ids, terrain)
 
-    def random_courses(self, rng: np.random.Generator, course: CourseConfig = CourseConfig(), env_ids=None) -> TerrainBatch:
-        """Generate and install fresh random courses for ``env_ids``; returns them."""
+    def random_courses(self, source: Union[np.random.Generator, CoursePool], course: Optional[CourseConfig] = None,
+                       env_ids=None) -> TerrainBatch:
+        """Install fresh random courses for ``env_ids`` (all if None) and return them.
+        ``source``: a NumPy Generator (courses generated now, with ``course``) or a
+        :class:`CoursePool` (pre-generated fresh courses, cheaper for frequent small resets)."""
         ids = self._ids(env_ids)
-        batch = generate_courses(len(ids), rng, course)
+        if isinstance(source, CoursePool):
+            batch = source.take(len(ids))
+        else:
+            batch = generate_courses(len(ids), source, course if course is not None else CourseConfig())
         self.set_terrain(batch, ids)
         return batch
+
+    def sync(self) -> None:
+        """Wait for all launched kernels to finish (for timing)."""
+        ti.sync()
 
     def step(self, targets=None, n_ticks: Optional[int] = None) -> None:
         """Advance every env by ``n_ticks`` PD ticks (default: one policy step,
@@ -275,9 +297,7 @@ class Simulator:
         n = self.config.ticks_per_step if n_ticks is None else int(n_ticks)
         if n < 1:
             raise ValueError(f"n_ticks: must be >= 1, got {n_ticks}")
-        before = self._count_blowups()
-        self._advance(n)
-        self.blowup_count += self._count_blowups() - before
+        self.blowup_count += int(self._advance(n))
 
     def tick(self, targets=None) -> None:
         """One PD tick of ``pd_dt`` (10 ms by default)."""
@@ -286,7 +306,7 @@ class Simulator:
     def lidar(self) -> np.ndarray:
         """Cast the rays; distances / max_range in [0, 1], shape (n_envs, n_rays)."""
         self._lidar()
-        return self.lidar_out.to_numpy()
+        return self._read(self.lidar_out)
 
     def lidar_into(self, out) -> None:
         """Cast the rays and write (n_envs, n_rays) normalised distances into ``out``."""
@@ -308,48 +328,45 @@ class Simulator:
     @property
     def foot_contacts(self) -> np.ndarray:
         """(n_envs, 4) bool: a lower-leg contact point touches the terrain (last substep)."""
-        return self.foot_contact.to_numpy().astype(bool)
+        return self._read(self.foot_contact).astype(bool)
 
     @property
     def body_contacts(self) -> np.ndarray:
         """(n_envs,) bool: a body point touched the terrain at any substep of the last call."""
-        return self.body_contact.to_numpy().astype(bool)
+        return self._read(self.body_contact).astype(bool)
 
     @property
     def torques(self) -> np.ndarray:
         """(n_envs, 8) joint torques (Nm) applied in the last PD tick."""
-        return self.tau.to_numpy()
+        return self._read(self.tau)
 
     @property
     def mean_abs_torques(self) -> np.ndarray:
         """(n_envs, 8) mean |torque| (Nm) over the PD ticks of the last call."""
-        return self.tau_abs_mean.to_numpy()
+        return self._read(self.tau_abs_mean)
 
     @property
     def joint_accelerations(self) -> np.ndarray:
         """(n_envs, 8) mean joint acceleration (rad/s^2) over the last call: delta qd / time."""
-        return self.qdd_mean.to_numpy()
+        return self._read(self.qdd_mean)
 
     @property
     def joint_acceleration_sq(self) -> np.ndarray:
         """(n_envs, 8) mean over the substeps of the last call of the squared joint
         acceleration (rad^2/s^4), with qdd = (qd_new - qd_old) / dt per substep."""
-        return self.qdd_sq_mean.to_numpy()
+        return self._read(self.qdd_sq_mean)
 
     @property
     def contact_forces(self) -> np.ndarray:
         """(n_envs, n_contact_points, 2) world-frame contact forces (N) at the last substep;
         points are leg-major (leg 0: knee, shin, foot; ...) then the body points."""
-        return self.contact_force.to_numpy()
+        return self._read(self.contact_force, vec=True)
 
     @property
     def blowup_flags(self) -> np.ndarray:
         """(n_envs,) bool: the env's state became non-finite or ran away; it is frozen at its
         last good state until set_state resets it."""
-        return self.blowup.to_numpy().astype(bool)
-
-    def _count_blowups(self) -> int:
-        return int(self._sum_i32(self.blowup))
+        return self._read(self.blowup).astype(bool)
 
     # ==================================================================
     # Kernels: small helpers
@@ -363,27 +380,60 @@ class Simulator:
 
     @ti.kernel
     def _set_rows(self, f: ti.template(), ids: ti.types.ndarray(), vals: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for r, j in ti.ndrange(ids.shape[0], vals.shape[1]):
             f[ids[r], j] = vals[r, j]
 
     @ti.kernel
     def _set_body_force(self, ids: ti.types.ndarray(), vals: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for r in range(ids.shape[0]):
             self.body_force[ids[r]] = ti.Vector([vals[r, 0], vals[r, 1], vals[r, 2]])
 
     @ti.kernel
+    def _copy1(self, f: ti.template(), out: ti.types.ndarray()):
+        ti.loop_config(serialize=True)  # a copy is cheaper than a parallel launch here
+        for i in range(f.shape[0]):
+            out[i] = f[i]
+
+    @ti.kernel
     def _copy2(self, f: ti.template(), out: ti.types.ndarray()):
-        for i, j in f:
-            out[i, j] = f[i, j]
+        ti.loop_config(serialize=True)
+        for i in range(f.shape[0]):
+            for j in range(f.shape[1]):
+                out[i, j] = f[i, j]
+
+    @ti.kernel
+    def _copy2v(self, f: ti.template(), out: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for i in range(f.shape[0]):
+            for j in range(f.shape[1]):
+                v = f[i, j]
+                out[i, j, 0] = v[0]
+                out[i, j, 1] = v[1]
+
+    def _read(self, f, dtype=None, vec=False) -> np.ndarray:
+        shape = f.shape + ((2,) if vec else ())
+        out = np.empty(shape, dtype=dtype or (np.int32 if f.dtype == ti.i32 else self.np_float))
+        if vec:
+            self._copy2v(f, out)
+        elif len(f.shape) == 1:
+            self._copy1(f, out)
+        else:
+            self._copy2(f, out)
+        return out
 
     @ti.kernel
     def _state_into(self, q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
-        for e, i in self.q:
-            q_out[e, i] = self.q[e, i]
-            qd_out[e, i] = self.qd[e, i]
+        ti.loop_config(serialize=True)
+        for e in range(self.n_envs):
+            for i in range(N_Q):
+                q_out[e, i] = self.q[e, i]
+                qd_out[e, i] = self.qd[e, i]
 
     @ti.kernel
     def _set_state(self, ids: ti.types.ndarray(), q: ti.types.ndarray(), qd: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for r in range(ids.shape[0]):
             e = ids[r]
             for i in range(N_Q):
@@ -405,6 +455,7 @@ class Simulator:
 
     @ti.kernel
     def _sdf(self, ids: ti.types.ndarray(), p: ti.types.ndarray(), d: ti.types.ndarray(), n: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for r, k in ti.ndrange(p.shape[0], p.shape[1]):
             dd, nn = self.terrain.sdf(ids[r], ti.Vector([p[r, k, 0], p[r, k, 1]]))
             d[r, k] = dd
@@ -684,15 +735,19 @@ class Simulator:
                     lo = ti.max(lo, ti.min((self.q_lo[j] - q[3 + j]) / dt, 0.0))
                 vlo[j] = lo
                 vhi[j] = hi
+            active = 1
             for _sweep in range(2):
-                for k in ti.static(range(N_LEGS)):
-                    for i in ti.static(range(2)):
-                        j = ti.static(2 * k + i)
-                        cur = vel[3 + j]
-                        tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
-                        if tgt != cur:
-                            x = self._joint_response(k, i, B, Sinv, Dinv)
-                            vel += (tgt - cur) / x[3 + j] * x
+                if active:
+                    active = 0
+                    for k in ti.static(range(N_LEGS)):
+                        for i in ti.static(range(2)):
+                            j = ti.static(2 * k + i)
+                            cur = vel[3 + j]
+                            tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
+                            if tgt != cur:
+                                x = self._joint_response(k, i, B, Sinv, Dinv)
+                                vel += (tgt - cur) / x[3 + j] * x
+                                active = 1
             for j in ti.static(range(N_JOINTS)):
                 vel[3 + j] = ti.min(ti.max(vel[3 + j], vlo[j]), vhi[j])
         vb_new = ti.Vector([vel[0], vel[1], vel[2]])
@@ -720,7 +775,10 @@ class Simulator:
         return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
 
     @ti.kernel
-    def _advance(self, n_ticks: ti.i32):
+    def _advance(self, n_ticks: ti.i32) -> ti.i32:
+        """Advance all envs by n_ticks PD ticks; returns the number of new blow-ups."""
+        n_bad = 0
+        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
         for e in range(self.n_envs):
             if self.blowup[e] == 0:
                 q = ti.Vector([self.q[e, i] for i in ti.static(range(N_Q))])
@@ -765,6 +823,7 @@ class Simulator:
                     q = q0
                     qd = qd0
                     self.blowup[e] = 1
+                    n_bad += 1
                 for i in ti.static(range(N_Q)):
                     self.q[e, i] = q[i]
                     self.qd[e, i] = qd[i]
@@ -778,9 +837,11 @@ class Simulator:
                 for k in ti.static(range(N_LEGS)):
                     self.foot_contact[e, k] = feet[k]
                 self.body_contact[e] = body
+        return n_bad
 
     @ti.kernel
     def _lidar(self):
+        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
         for e, r in ti.ndrange(self.n_envs, self.n_rays):
             th = self.q[e, 2]
             X = ti.Vector([self.q[e, 0], self.q[e, 1]])

@@ -183,6 +183,19 @@ class TerrainBatch:
             end_x=np.array([t.end_x for t in terrains], dtype=np.float64),
         )
 
+    def rows(self, sel) -> "TerrainBatch":
+        """A batch of the selected rows (slice, index array or mask)."""
+        return TerrainBatch(self.heights[sel], self.x0[sel], self.dx[sel], self.boxes[sel], self.n_boxes[sel],
+                            self.gaps[sel], self.n_gaps[sel], self.end_x[sel])
+
+    @classmethod
+    def concat(cls, parts: Sequence["TerrainBatch"]) -> "TerrainBatch":
+        if len({p.heights.shape[1] for p in parts}) != 1 or len({p.boxes.shape[1] for p in parts}) != 1 or len(
+                {p.gaps.shape[1] for p in parts}) != 1:
+            return cls.stack([p[i] for p in parts for i in range(p.n)])
+        return cls(*[np.concatenate([getattr(p, f) for p in parts]) for f in
+                     ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x")])
+
     def __getitem__(self, i: int) -> Terrain:
         """The i-th env's terrain (padding dropped)."""
         return Terrain(
@@ -279,18 +292,45 @@ def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = Cours
 def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
     """For each sample i of each row, the highest solid point within x_i +- (halfwidth + dx):
     heightfield samples and box tops (gaps only remove material).  Shapes (n, n_samples)."""
+    h = np.asarray(h, dtype=np.float64)
     n, ns = h.shape
+    dx = np.asarray(dx, dtype=np.float64)
     out = np.empty_like(h)
-    for r in range(n):
-        w = int(np.ceil(halfwidth / dx[r])) + 2
-        padded = np.pad(h[r], w, mode="edge")
-        out[r] = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).max(-1)
-        xs = x0[r] + dx[r] * np.arange(ns)
-        for b in range(int(n_boxes[r])):
-            bx0, bx1, _, top = boxes[r, b]
-            near = (xs + halfwidth + 2 * dx[r] >= bx0) & (xs - halfwidth - 2 * dx[r] <= bx1)
-            out[r, near] = np.maximum(out[r, near], top)
+    for w in np.unique(np.ceil(halfwidth / dx).astype(int) + 2):  # rows sharing a window size
+        rows = np.nonzero(np.ceil(halfwidth / dx).astype(int) + 2 == w)[0]
+        padded = np.pad(h[rows], ((0, 0), (w, w)), mode="edge")
+        out[rows] = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1, axis=1).max(-1)
+    xs = np.asarray(x0, dtype=np.float64)[:, None] + dx[:, None] * np.arange(ns)
+    reach = halfwidth + 2 * dx[:, None]
+    for b in range(boxes.shape[1]):
+        live = (b < np.asarray(n_boxes))[:, None]
+        near = live & (xs + reach >= boxes[:, b, 0:1]) & (xs - reach <= boxes[:, b, 1:2])
+        out = np.where(near, np.maximum(out, boxes[:, b, 3:4]), out)
     return out + 1e-6
+
+
+class CoursePool:
+    """Fresh random courses handed out without generation cost per reset: courses are
+    generated ``size`` at a time (vectorised) and each one is used once."""
+
+    def __init__(self, rng: np.random.Generator, cfg: "CourseConfig" = None, size: int = 256):
+        self.rng = rng
+        self.cfg = cfg if cfg is not None else CourseConfig()
+        self.size = int(size)
+        self._batch = None
+        self._next = 0
+
+    def take(self, k: int) -> "TerrainBatch":
+        parts = []
+        while k > 0:
+            if self._batch is None or self._next >= self._batch.n:
+                self._batch = generate_courses(max(self.size, k), self.rng, self.cfg)
+                self._next = 0
+            m = min(k, self._batch.n - self._next)
+            parts.append(self._batch.rows(slice(self._next, self._next + m)))
+            self._next += m
+            k -= m
+        return parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
 
 
 # ----------------------------------------------------------------------
@@ -406,6 +446,7 @@ if ti is not None:
                    dx: ti.types.ndarray(), boxes: ti.types.ndarray(), nb: ti.types.ndarray(),
                    gaps: ti.types.ndarray(), ng: ti.types.ndarray(), end: ti.types.ndarray(),
                    hb: ti.types.ndarray()):
+            ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
             for r in range(ids.shape[0]):
                 e = ids[r]
                 for i in range(self.n_samples):
@@ -453,16 +494,22 @@ if ti is not None:
             n = ti.Vector([-slope * inv, inv])
             for g in range(self.n_gaps[e]):
                 gp = self.gaps[e, g]
-                dg, ngp = rect_sdf(p, ti.Vector([gp[0], gp[2]]), ti.Vector([gp[1], gp[2] + GAP_TOP]))
-                if -dg > d:
-                    d = -dg
-                    n = -ngp
+                # a gap |x|-distance dx_out away from p can only win when -d > dx_out
+                dx_out = ti.max(gp[0] - p[0], p[0] - gp[1])
+                if dx_out < -d:
+                    dg, ngp = rect_sdf(p, ti.Vector([gp[0], gp[2]]), ti.Vector([gp[1], gp[2] + GAP_TOP]))
+                    if -dg > d:
+                        d = -dg
+                        n = -ngp
             for b in range(self.n_boxes[e]):
                 bx = self.boxes[e, b]
-                db, nb = rect_sdf(p, ti.Vector([bx[0], bx[2]]), ti.Vector([bx[1], bx[3]]))
-                if db < d:
-                    d = db
-                    n = nb
+                # a box at x-distance dx_out (>= its distance) can only win when dx_out < d
+                dx_out = ti.max(bx[0] - p[0], p[0] - bx[1])
+                if dx_out < d:
+                    db, nb = rect_sdf(p, ti.Vector([bx[0], bx[2]]), ti.Vector([bx[1], bx[3]]))
+                    if db < d:
+                        d = db
+                        n = nb
             return d, n
 
     @ti.func

@@ -1,0 +1,182 @@
+"""Simulator throughput: policy steps/s and physics substeps/s versus the number of envs.
+
+Each measured policy step is what an RL loop needs from the simulator: fresh uniformly random
+joint targets (NumPy -> device), one 40 ms policy step (4 PD ticks x 10 substeps of 1 ms),
+a LiDAR scan of every env, reading the body-contact flags back, and resetting fallen envs
+onto a fresh random course (from a CoursePool) in the standing pose.  Timing starts after a
+5 s (simulated) warm-up so that the mix of standing, flailing and reset robots is steady.  Also measured: the LiDAR alone for several ray
+counts, and, in the same run, gymnasium's BipedalWalker-v3 (Box2D, the engine the paper
+modified) stepping one env with random actions.
+
+    python bench/sim_throughput.py [--arch cpu|gpu] [--envs 1 64 512 4096] [--out FILE]
+
+Writes JSON (default bench/results/sim_throughput_<arch>.json) and prints a Markdown table.
+"""
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import taichi_quad as tq  # noqa: E402
+
+
+def machine():
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+def git_commit():
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
+                                       stderr=subprocess.DEVNULL).strip()
+    except Exception:
+        return "unknown"
+
+
+def bench_sim(n, seconds, rng, lidar=tq.LidarConfig()):
+    cfg = tq.ModelConfig()
+    sim = tq.Simulator(n, cfg, lidar=lidar)
+    pool = tq.CoursePool(rng, size=256)
+    sim.random_courses(pool)
+    stance = sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.0, x=5.0)
+    sim.set_state(np.tile(stance, (n, 1)))
+    lo, hi = np.array(cfg.joint_lower), np.array(cfg.joint_upper)
+    resets = 0
+
+    def one_step():
+        nonlocal resets
+        sim.step(rng.uniform(lo, hi, (n, 8)))
+        sim.lidar()
+        fallen = np.nonzero(sim.body_contacts)[0]
+        if len(fallen):
+            resets += len(fallen)
+            sim.random_courses(pool, env_ids=fallen)
+            sim.set_state(np.tile(stance, (len(fallen), 1)), env_ids=fallen)
+
+    t0 = time.perf_counter()
+    one_step()  # compile
+    compile_s = time.perf_counter() - t0
+    # warm up to a steady mix of standing, flailing and freshly reset robots (5 s simulated)
+    for _ in range(125):
+        one_step()
+    resets = 0
+    steps = 0
+    t0 = time.perf_counter()
+    while True:
+        one_step()
+        steps += 1
+        el = time.perf_counter() - t0
+        if el > seconds and steps >= 5:
+            break
+    # physics alone, same state distribution (no LiDAR, no resets, no host work)
+    k = max(3, steps // 2)
+    t1 = time.perf_counter()
+    for _ in range(k):
+        sim._advance(cfg.ticks_per_step)
+    sim.sync()
+    phys = (time.perf_counter() - t1) / k
+    sub = cfg.ticks_per_step * cfg.substeps
+    return dict(
+        n_envs=n, steps=steps, seconds=el, policy_steps_per_s=n * steps / el,
+        substeps_per_s=n * steps * sub / el, physics_only_policy_steps_per_s=n / phys,
+        reset_fraction_per_step=resets / (n * steps), compile_s=compile_s,
+    )
+
+
+def bench_lidar(n, rays_list, rng, reps):
+    out = []
+    for nr in rays_list:
+        lc = tq.LidarConfig(n_rays=nr)
+        sim = tq.Simulator(n, lidar=lc)
+        sim.random_courses(rng)
+        q = np.tile(sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.0, x=5.0), (n, 1))
+        q[:, 0] += rng.uniform(0, 80, n)  # scatter along the course
+        sim.set_state(q)
+        sim._lidar()
+        sim.sync()
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            sim._lidar()
+        sim.sync()
+        dt = (time.perf_counter() - t0) / reps
+        out.append(dict(n_envs=n, n_rays=nr, scans_per_s=n / dt, rays_per_s=n * nr / dt))
+    return out
+
+
+def bench_bipedal(seconds):
+    try:
+        import gymnasium as gym
+
+        env = gym.make("BipedalWalker-v3")
+    except Exception as exc:  # Box2D missing
+        return dict(error=f"BipedalWalker-v3 unavailable: {exc}")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        steps += 1
+        if term or trunc:
+            env.reset()
+    el = time.perf_counter() - t0
+    return dict(n_envs=1, steps=steps, seconds=el, policy_steps_per_s=steps / el)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--envs", type=int, nargs="+", default=[1, 64, 512, 4096])
+    ap.add_argument("--rays", type=int, nargs="+", default=[10, 20, 40, 80])
+    ap.add_argument("--lidar-envs", type=int, default=4096)
+    ap.add_argument("--seconds", type=float, default=4.0, help="measuring time per env count")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    tq.init(args.arch)
+    rng = np.random.default_rng(0)
+    res = dict(machine=machine(), arch=args.arch, commit=git_commit(), date=time.strftime("%Y-%m-%d"),
+               config="dt 1 ms, PD 100 Hz, policy 25 Hz (40 substeps/step), 20 LiDAR rays, float32")
+    res["sim"] = []
+    for n in args.envs:
+        r = bench_sim(n, args.seconds, rng)
+        res["sim"].append(r)
+        print(f"N={n:6d}: {r['policy_steps_per_s']:10.0f} policy steps/s ({r['substeps_per_s'] / 1e6:.2f} M substeps/s), "
+              f"physics only {r['physics_only_policy_steps_per_s']:.0f}, resets/step {r['reset_fraction_per_step']:.4f}",
+              flush=True)
+    res["lidar"] = bench_lidar(args.lidar_envs, args.rays, rng, reps=20)
+    for r in res["lidar"]:
+        print(f"LiDAR N={r['n_envs']} rays={r['n_rays']}: {r['scans_per_s']:.0f} scans/s, {r['rays_per_s'] / 1e6:.2f} M rays/s",
+              flush=True)
+    res["bipedal_walker"] = bench_bipedal(args.seconds)
+    print("BipedalWalker-v3 (Box2D, 1 env):", res["bipedal_walker"])
+    out = Path(args.out or f"bench/results/sim_throughput_{args.arch}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1))
+    print(f"\nwrote {out}\n")
+    print(f"Machine: {res['machine']}, arch {args.arch}, commit {res['commit']}")
+    print("| N envs | policy steps/s (all in) | M substeps/s | physics only, policy steps/s | resets per env-step |")
+    print("|---:|---:|---:|---:|---:|")
+    for r in res["sim"]:
+        print(f"| {r['n_envs']} | {r['policy_steps_per_s']:,.0f} | {r['substeps_per_s'] / 1e6:.2f} | "
+              f"{r['physics_only_policy_steps_per_s']:,.0f} | {r['reset_fraction_per_step']:.4f} |")
+    bw = res["bipedal_walker"]
+    if "policy_steps_per_s" in bw:
+        print(f"| BipedalWalker-v3, Box2D, 1 env | {bw['policy_steps_per_s']:,.0f} | | | |")
+
+
+if __name__ == "__main__":
+    main()
