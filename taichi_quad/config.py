@@ -37,7 +37,7 @@ Q_NAMES = ("x", "y", "pitch") + JOINT_NAMES
 
 # Default neutral stance (hip, knee) in rad: feet under the hips (knee = -2 hip); see
 # bench/stance.py and the README's "Stance" section for how it was chosen.
-DEFAULT_STANCE = (0.4, -0.8)
+DEFAULT_STANCE = (0.3, -0.6)
 
 # Paper values (SPEC.md), kept here so a preset can always go back to them.
 PAPER_KP = 100.0  # Nm/rad, all joints
