@@ -16,6 +16,9 @@ from .model import Model
 from .runtime import init
 from .terrain import (Box, CourseConfig, CoursePool, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
 
+from . import envs  # registers the Gymnasium ids  # noqa: E402
+from .envs import OBS_LAYOUT, OBS_NAMES, EnvConfig, QuadEnv, QuadVecEnv, RewardConfig  # noqa: E402
+
 __version__ = "0.1.0"
 
 
@@ -31,5 +34,5 @@ def __getattr__(name):
 __all__ = [
     "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool",
     "Box", "Gap", "Flat", "Heightfield", "generate_courses", "sdf_numpy", "JOINT_NAMES", "Q_NAMES",
-    "N_JOINTS", "N_LEGS", "N_Q",
+    "N_JOINTS", "N_LEGS", "N_Q", "QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "OBS_LAYOUT", "OBS_NAMES",
 ]

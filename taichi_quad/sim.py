@@ -303,10 +303,16 @@ class Simulator:
         """One PD tick of ``pd_dt`` (10 ms by default)."""
         self.step(targets, n_ticks=1)
 
-    def lidar(self) -> np.ndarray:
-        """Cast the rays; distances / max_range in [0, 1], shape (n_envs, n_rays)."""
-        self._lidar()
-        return self._read(self.lidar_out)
+    def lidar(self, env_ids=None) -> np.ndarray:
+        """Cast the rays; distances / max_range in [0, 1], shape (n_envs, n_rays), or
+        (len(env_ids), n_rays) for the selected envs only."""
+        if env_ids is None:
+            self._lidar()
+            return self._read(self.lidar_out)
+        ids = self._ids(env_ids)
+        if len(ids):
+            self._lidar_ids(ids)
+        return self._read(self.lidar_out)[ids]
 
     def lidar_into(self, out) -> None:
         """Cast the rays and write (n_envs, n_rays) normalised distances into ``out``."""
@@ -843,59 +849,71 @@ class Simulator:
     def _lidar(self):
         ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
         for e, r in ti.ndrange(self.n_envs, self.n_rays):
-            th = self.q[e, 2]
-            X = ti.Vector([self.q[e, 0], self.q[e, 1]])
-            ang = self.ray_angles[r]
-            o = X + ti.Vector([self.ray_origin[0], self.ray_origin[1]])
-            if ti.static(self.ray_body_frame):
-                ang += th
-                o = X + _rot(th, ti.Vector([self.ray_origin[0], self.ray_origin[1]]))
-            dirv = ti.Vector([ti.cos(ang), ti.sin(ang)])
-            R = self.ray_range
-            t = 0.0
-            # skip straight down to the terrain's local height bound: nothing is hit above it
-            hb = self.terrain.height_bound(e, o[0])
-            if dirv[1] < 0.0 and o[1] > hb:
-                reach = self.terrain.bound_halfwidth / ti.max(ti.abs(dirv[0]), 1e-6)
-                t = ti.min(ti.min((o[1] - hb) / -dirv[1], reach), R)
+            self.lidar_out[e, r] = self._cast(e, r)
+
+    @ti.kernel
+    def _lidar_ids(self, ids: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for i in range(ids.shape[0]):
+            for r in range(self.n_rays):
+                self.lidar_out[ids[i], r] = self._cast(ids[i], r)
+
+    @ti.func
+    def _cast(self, e, r):
+        """Distance / range along ray r of env e (1 = no hit)."""
+        th = self.q[e, 2]
+        X = ti.Vector([self.q[e, 0], self.q[e, 1]])
+        ang = self.ray_angles[r]
+        o = X + ti.Vector([self.ray_origin[0], self.ray_origin[1]])
+        if ti.static(self.ray_body_frame):
+            ang += th
+            o = X + _rot(th, ti.Vector([self.ray_origin[0], self.ray_origin[1]]))
+        dirv = ti.Vector([ti.cos(ang), ti.sin(ang)])
+        R = self.ray_range
+        t = 0.0
+        # skip straight down to the terrain's local height bound: nothing is hit above it
+        hb = self.terrain.height_bound(e, o[0])
+        if dirv[1] < 0.0 and o[1] > hb:
+            reach = self.terrain.bound_halfwidth / ti.max(ti.abs(dirv[0]), 1e-6)
+            t = ti.min(ti.min((o[1] - hb) / -dirv[1], reach), R)
+        lo = t
+        dlo = 0.0
+        res = R
+        for _it in range(self.ray_steps):
+            d, _n = self.terrain.sdf(e, o + t * dirv)
+            if d < self.ray_tol:
+                res = t
+                if d < 0.0 and t > 0.0:
+                    # stepped inside: regula falsi (Illinois) on [lo, t], exact on flat pieces
+                    a = lo
+                    fa = dlo
+                    b = t
+                    fb = d
+                    side = 0
+                    for _b in range(self.ray_refine):
+                        mid = b - fb * (b - a) / (fb - fa)
+                        dm, _nm = self.terrain.sdf(e, o + mid * dirv)
+                        if ti.abs(dm) < self.ray_tol * 0.1:
+                            a = mid
+                            b = mid
+                            break
+                        if dm < 0.0:
+                            b = mid
+                            fb = dm
+                            if side == -1:
+                                fa *= 0.5
+                            side = -1
+                        else:
+                            a = mid
+                            fa = dm
+                            if side == 1:
+                                fb *= 0.5
+                            side = 1
+                    res = 0.5 * (a + b)
+                break
+            if t >= R:
+                break
             lo = t
-            dlo = 0.0
-            res = R
-            for _it in range(self.ray_steps):
-                d, _n = self.terrain.sdf(e, o + t * dirv)
-                if d < self.ray_tol:
-                    res = t
-                    if d < 0.0 and t > 0.0:
-                        # stepped inside: regula falsi (Illinois) on [lo, t], exact on flat pieces
-                        a = lo
-                        fa = dlo
-                        b = t
-                        fb = d
-                        side = 0
-                        for _b in range(self.ray_refine):
-                            mid = b - fb * (b - a) / (fb - fa)
-                            dm, _nm = self.terrain.sdf(e, o + mid * dirv)
-                            if ti.abs(dm) < self.ray_tol * 0.1:
-                                a = mid
-                                b = mid
-                                break
-                            if dm < 0.0:
-                                b = mid
-                                fb = dm
-                                if side == -1:
-                                    fa *= 0.5
-                                side = -1
-                            else:
-                                a = mid
-                                fa = dm
-                                if side == 1:
-                                    fb *= 0.5
-                                side = 1
-                        res = 0.5 * (a + b)
-                    break
-                if t >= R:
-                    break
-                lo = t
-                dlo = d
-                t = ti.min(t + ti.max(d, self.ray_min_step), R)
-            self.lidar_out[e, r] = ti.min(res, R) / R
+            dlo = d
+            t = ti.min(t + ti.max(d, self.ray_min_step), R)
+        return ti.min(res, R) / R

@@ -1,0 +1,31 @@
+"""Gymnasium environments on the simulator.
+
+Registered ids (after ``import taichi_quad``):
+
+* ``TaichiQuad-v0``: rough courses with 5 obstacles (the paper's main setting);
+* ``TaichiQuadFlat-v0``: flat courses with 5 obstacles.
+
+``gymnasium.make(id, reward="drs", target="vx", ...)`` gives a single :class:`QuadEnv`;
+``gymnasium.make_vec(id, num_envs=N, ...)`` gives the natively batched :class:`QuadVecEnv`.
+"""
+import gymnasium
+
+from .layout import OBS_DIM, OBS_LAYOUT, OBS_NAMES, obs_index
+from .rewards import RewardConfig, make_reward
+from .single import QuadEnv
+from .vector import EnvConfig, QuadVecEnv
+
+ENV_IDS = {"TaichiQuad-v0": dict(rough=True), "TaichiQuadFlat-v0": dict(rough=False)}
+
+
+def register_envs():
+    for env_id, kw in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point="taichi_quad.envs.single:QuadEnv",
+                               vector_entry_point="taichi_quad.envs.vector:QuadVecEnv", kwargs=dict(kw))
+
+
+register_envs()
+
+__all__ = ["QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "make_reward", "OBS_LAYOUT", "OBS_NAMES", "OBS_DIM",
+           "obs_index", "ENV_IDS"]

@@ -1,0 +1,292 @@
+"""The natively batched Gymnasium vector env over the Taichi simulator.
+
+``QuadVecEnv`` follows Gymnasium 1.x's VectorEnv contract: ``metadata["autoreset_mode"]`` is
+``AutoresetMode.SAME_STEP`` (a finished env is reset inside the same ``step``: the returned
+observation is the new episode's first one, the true last one is in ``infos["final_obs"]``
+with the mask ``infos["_final_obs"]``, and ``infos["final_info"]`` holds the final step's info),
+and every info value is an array of shape (num_envs, ...) with a boolean ``"_key"`` mask.
+
+**Observation** (44,) float32, layout in :mod:`taichi_quad.envs.layout`: body pitch, pitch
+rate, vx, vy; angle and velocity of each joint (hip0, knee0, ..., knee3); the 4 lower-leg
+contact flags; 20 LiDAR distances / range.  Never NaN or inf.
+
+**Action** (8,) in [-1, 1] (clipped): joint position targets mapped affinely onto the joint
+limits, target = lower + (a + 1) / 2 (upper - lower).  One env step = 4 PD ticks of 10 ms
+(25 Hz policy).
+
+**Reward**: named terms (``info["reward_<term>"]``), see :mod:`taichi_quad.envs.rewards`.
+
+**Episode end**: *terminated* when the body touches the terrain (a fall, reward P_fall) or the
+body's centre passes the course's end line (success); *truncated* at ``max_episode_steps``
+(a robot stuck but standing is a failure, not a fall) or when the simulator blew up in that env
+(flagged ``info["blowup"]``, counted in ``env.blowup_count``; the other envs go on).
+
+**Start**: the default stance at x = ``start_x`` on the flat start pad of a fresh random course,
+with a random horizontal force U(-init_force, init_force) N on the body during the first step.
+
+Post-physics order per step (legged_gym): termination, reward, reset of finished envs,
+observation.
+"""
+import time
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, LidarConfig, ModelConfig
+from ..terrain import CourseConfig, CoursePool, TerrainBatch
+from .layout import OBS_DIM, OBS_LAYOUT
+from .render import Renderer
+from .rewards import RewardConfig, make_reward, reward_terms, total
+
+INFO_KEYS = ("success", "fell", "blowup", "x", "progress", "episode_step", "torque")
+
+
+@dataclass
+class EnvConfig:
+    """Everything an env is built from; ``model``, ``lidar``, ``course`` and ``reward`` are the
+    simulator's, the course generator's and the reward's own configs."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    course: CourseConfig = field(default_factory=CourseConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    max_episode_steps: int = 750  # 30 s at 25 Hz (the course needs ~23 s at 4 m/s)
+    start_x: float = 6.0  # m, body centre at reset
+    init_force: float = 50.0  # N, bound of the random horizontal push in the first step
+    blind: bool = False  # zero the LiDAR part of the observation
+    pool_size: int = 256  # courses generated per batch for resets
+    obs_clip: float = 1.0e4  # |obs| bound (a last guard; blow-ups are reset before this)
+
+    def __post_init__(self):
+        if not isinstance(self.max_episode_steps, int) or self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps: must be an integer >= 1, got {self.max_episode_steps!r}")
+        if self.lidar.n_rays != OBS_LAYOUT["lidar"].stop - OBS_LAYOUT["lidar"].start:
+            raise ValueError("lidar.n_rays: the 44-D observation layout has 20 rays")
+        if not (self.init_force >= 0 and np.isfinite(self.init_force)):
+            raise ValueError("init_force: must be a finite number >= 0")
+
+
+def ensure_taichi(arch: Optional[str] = None):
+    """Initialise Taichi (``tq.init``) unless the program already did; ``arch`` defaults to cpu."""
+    from taichi.lang import impl
+
+    from ..runtime import init
+
+    if impl.get_runtime().prog is None:
+        init(arch or "cpu")
+
+
+def _check_actions(actions, n) -> np.ndarray:
+    a = np.asarray(actions)
+    if a.dtype == object or not np.issubdtype(a.dtype, np.floating):
+        raise ValueError(f"actions: expected a floating-point array, got dtype {a.dtype}")
+    if a.shape != (n, N_JOINTS):
+        raise ValueError(f"actions: expected shape ({n}, {N_JOINTS}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"actions: non-finite value {a[tuple(bad)]} at env {bad[0]}, joint {bad[1]}")
+    return np.clip(a.astype(np.float64), -1.0, 1.0)
+
+
+class QuadVecEnv(VectorEnv):
+    """``num_envs`` quadrupeds in one object (see the module docstring for the contract)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward="drs", target: Optional[str] = None,
+                 config: Optional[EnvConfig] = None, render_mode: Optional[str] = None, render_env: int = 0,
+                 render_size=(600, 400), arch: Optional[str] = None, blind: Optional[bool] = None,
+                 max_episode_steps: Optional[int] = None, autoreset: bool = True):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        cfg = config if config is not None else EnvConfig()
+        overrides = {}
+        if rough is not None:
+            overrides["course"] = replace(cfg.course, rough=bool(rough))
+        rew = make_reward(reward) if not isinstance(reward, RewardConfig) else reward
+        if config is not None and reward == "drs":
+            rew = cfg.reward  # an explicit config wins over the default name
+        if target is not None:
+            rew = replace(rew, target=target)
+        overrides["reward"] = rew
+        if blind is not None:
+            overrides["blind"] = bool(blind)
+        if max_episode_steps is not None:
+            overrides["max_episode_steps"] = int(max_episode_steps)
+        self.config = cfg = replace(cfg, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        ensure_taichi(arch)
+        from ..sim import Simulator
+
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.render_env = int(render_env)
+        if not 0 <= self.render_env < self.num_envs:
+            raise ValueError(f"render_env: must be in [0, {self.num_envs})")
+        self.autoreset = bool(autoreset)
+        self.sim = Simulator(self.num_envs, cfg.model, lidar=cfg.lidar, terrain_samples=cfg.course.n_samples,
+                             max_boxes=max(1, cfg.course.n_obstacles), max_gaps=max(1, cfg.course.n_obstacles))
+        lo = np.full(OBS_DIM, -np.inf, np.float32)
+        hi = np.full(OBS_DIM, np.inf, np.float32)
+        lo[OBS_LAYOUT["contacts"]] = 0.0
+        hi[OBS_LAYOUT["contacts"]] = 1.0
+        lo[OBS_LAYOUT["lidar"]] = 0.0
+        hi[OBS_LAYOUT["lidar"]] = 1.0
+        self.single_observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.joint_lo = np.array(cfg.model.joint_lower)
+        self.joint_hi = np.array(cfg.model.joint_upper)
+        self.stance = self.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.01, x=cfg.start_x)
+        self.blowup_count = 0
+        self._renderer = Renderer(*render_size) if render_mode == "rgb_array" else None
+        self._ready = False
+        n = self.num_envs
+        self._t = np.zeros(n, np.int64)
+        self._ret = np.zeros(n)
+        self._q = np.zeros((n, 11))
+        self._qd = np.zeros((n, 11))
+        self._push = np.zeros(n, bool)
+        self._terrain = None
+        self._pool = None
+        self._last_lidar = np.zeros((n, cfg.lidar.n_rays), np.float32)
+
+    # ------------------------------------------------------------------
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is not None or self._pool is None:
+            self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
+        ids = np.arange(self.num_envs)
+        self._reset_idx(ids)
+        self._ready = True
+        self._q, self._qd = (a.astype(np.float64) for a in self.sim.get_state())
+        obs = self._observe(self.sim.lidar())
+        info = {"x": self._q[:, 0].copy(), "_x": np.ones(self.num_envs, bool)}
+        return obs, info
+
+    def _reset_idx(self, ids):
+        if len(ids) == 0:
+            return
+        batch = self._pool.take(len(ids))
+        self.sim.set_terrain(batch, ids)
+        if self._terrain is None:
+            self._terrain = TerrainBatch.stack([batch[0]] * self.num_envs, n_samples=batch.heights.shape[1],
+                                               max_boxes=batch.boxes.shape[1], max_gaps=batch.gaps.shape[1])
+        for f in ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x"):
+            getattr(self._terrain, f)[ids] = getattr(batch, f)
+        self.sim.set_state(np.tile(self.stance, (len(ids), 1)), env_ids=ids)
+        self.sim.set_targets(np.tile(self.stance[3:], (len(ids), 1)), env_ids=ids)
+        force = np.zeros((len(ids), 3))
+        force[:, 0] = self.np_random.uniform(-self.config.init_force, self.config.init_force, len(ids))
+        self.sim.set_body_force(force, env_ids=ids)
+        self._push[ids] = True
+        self._t[ids] = 0
+        self._ret[ids] = 0.0
+
+    def _observe(self, lidar) -> np.ndarray:
+        q, qd = self._q, self._qd
+        obs = np.empty((self.num_envs, OBS_DIM), np.float32)
+        obs[:, 0] = q[:, 2]
+        obs[:, 1] = qd[:, 2]
+        obs[:, 2] = qd[:, 0]
+        obs[:, 3] = qd[:, 1]
+        obs[:, 4:20:2] = q[:, 3:]
+        obs[:, 5:20:2] = qd[:, 3:]
+        obs[:, OBS_LAYOUT["contacts"]] = self.sim.foot_contacts
+        obs[:, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
+        self._last_lidar = np.asarray(lidar, np.float32)
+        np.clip(obs, -self.config.obs_clip, self.config.obs_clip, out=obs)
+        if not np.all(np.isfinite(obs)):  # cannot happen: blow-ups are reset before this
+            raise RuntimeError("non-finite observation")
+        return obs
+
+    def step(self, actions):
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        a = _check_actions(actions, self.num_envs)
+        n = self.num_envs
+        x0 = self._q[:, 0].copy()
+        y0 = self._q[:, 1].copy()
+        pitch0 = self._q[:, 2].copy()
+        self.sim.set_targets(self.joint_lo + 0.5 * (a + 1.0) * (self.joint_hi - self.joint_lo))
+        self.sim.step()
+        pushed = np.nonzero(self._push)[0]
+        if len(pushed):
+            self.sim.set_body_force(np.zeros((len(pushed), 3)), env_ids=pushed)
+            self._push[:] = False
+        q, qd = self.sim.get_state()
+        self._q, self._qd = q.astype(np.float64), qd.astype(np.float64)
+        self._t += 1
+        # ---- termination ----
+        blow = self.sim.blowup_flags
+        fell = self.sim.body_contacts & ~blow
+        end_x = self._terrain.end_x
+        success = (self._q[:, 0] > end_x) & ~fell & ~blow
+        terminated = fell | success
+        truncated = ((self._t >= self.config.max_episode_steps) & ~terminated) | blow
+        # ---- reward ----
+        dt = self.sim.config.step_dt
+        rc = self.config.reward
+        qdd_sq = self.sim.joint_accelerations.astype(np.float64) ** 2 if rc.qdd == "step" \
+            else self.sim.joint_acceleration_sq.astype(np.float64)
+        tau_abs = self.sim.mean_abs_torques.astype(np.float64)
+        contacts = self.sim.foot_contacts
+        terms = reward_terms(rc, vx=(self._q[:, 0] - x0) / dt, vy=(self._q[:, 1] - y0) / dt, dx=self._q[:, 0] - x0,
+                             pitch=self._q[:, 2], pitch_prev=pitch0, tau_abs=tau_abs,
+                             tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
+                             fell=fell, success=success)
+        for k in terms:
+            terms[k] = np.where(blow, 0.0, terms[k])
+        reward = total(terms)
+        self._ret += reward
+        ones = np.ones(n, bool)
+        info = {
+            "success": success, "fell": fell, "blowup": blow, "x": self._q[:, 0].copy(),
+            "progress": self._q[:, 0] - self.config.start_x, "episode_step": self._t.copy(),
+            "torque": tau_abs,
+        }
+        for k, v in terms.items():
+            info[f"reward_{k}"] = v
+        for k in list(info):
+            info[f"_{k}"] = ones
+        done = terminated | truncated
+        lidar = self.sim.lidar()
+        obs = self._observe(lidar)
+        if blow.any():
+            self.blowup_count += int(blow.sum())
+        if done.any() and self.autoreset:
+            ids = np.nonzero(done)[0]
+            info["final_obs"] = obs.copy()
+            info["_final_obs"] = done.copy()
+            final = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in info.items()
+                     if not k.startswith("_") and k != "final_obs"}
+            final["episode_return"] = self._ret.copy()
+            final["episode_length"] = self._t.copy()
+            for k in list(final):
+                final[f"_{k}"] = done.copy()
+            info["final_info"] = final
+            info["_final_info"] = done.copy()
+            # ---- reset finished envs, then observe them anew ----
+            self._reset_idx(ids)
+            q, qd = self.sim.get_state()
+            self._q[ids], self._qd[ids] = q[ids], qd[ids]
+            lidar = lidar.copy()
+            lidar[ids] = self.sim.lidar(env_ids=ids)
+            obs = self._observe(lidar)
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+    # ------------------------------------------------------------------
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        e = self.render_env
+        return self._renderer.render(self._terrain[e], self.sim.model, self._q[e], self._last_lidar[e], self.config.lidar)
+
+    def close(self, **kwargs):
+        self._ready = False

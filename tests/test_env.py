@@ -1,0 +1,310 @@
+"""Gymnasium environments: layout, rewards, termination, autoreset, checker, bad input."""
+import numpy as np
+import pytest
+import gymnasium as gym
+
+import taichi_quad as tq
+from taichi_quad.envs.layout import OBS_DIM, OBS_LAYOUT, OBS_NAMES, obs_index
+from taichi_quad.envs.rewards import RewardConfig, reward_terms, total
+
+pytestmark = pytest.mark.usefixtures("f32")
+
+
+def _stance_action(env):
+    return np.tile(2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1, (env.num_envs, 1))
+
+
+# ---------------------------------------------------------------- layout / observation
+def test_layout_is_44_named_entries():
+    assert OBS_DIM == 44 and len(OBS_NAMES) == 44
+    assert [OBS_LAYOUT[k] for k in ("body", "joints", "contacts", "lidar")] == [
+        slice(0, 4), slice(4, 20), slice(20, 24), slice(24, 44)]
+    assert obs_index("knee3_velocity") == 19 and obs_index("contact0") == 20 and obs_index("lidar19") == 43
+
+
+def test_observation_matches_state_and_ranges():
+    env = tq.QuadVecEnv(num_envs=4)
+    obs, _ = env.reset(seed=1)
+    for _ in range(10):
+        obs, *_ = env.step(env.action_space.sample())
+    q, qd = env.sim.get_state()
+    assert obs.dtype == np.float32 and obs.shape == (4, 44)
+    assert np.allclose(obs[:, 0], q[:, 2]) and np.allclose(obs[:, 1], qd[:, 2])
+    assert np.allclose(obs[:, 2], qd[:, 0]) and np.allclose(obs[:, 3], qd[:, 1])
+    assert np.allclose(obs[:, 4:20:2], q[:, 3:]) and np.allclose(obs[:, 5:20:2], qd[:, 3:])
+    assert set(np.unique(obs[:, 20:24])) <= {0.0, 1.0}
+    assert np.all((obs[:, 24:] >= 0) & (obs[:, 24:] <= 1))
+    assert np.allclose(obs[:, 24:], env.sim.lidar())
+    assert np.all(np.isfinite(obs))
+    assert env.observation_space.contains(obs)
+
+
+def test_blind_env_zeroes_lidar():
+    env = tq.QuadVecEnv(num_envs=2, blind=True)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    assert np.all(obs[:, 24:] == 0.0)
+
+
+def test_action_maps_affinely_onto_joint_limits():
+    env = tq.QuadVecEnv(num_envs=3)
+    env.reset(seed=0)
+    a = np.stack([-np.ones(8), np.zeros(8), np.ones(8)]).astype(np.float32)
+    env.step(a)
+    t = env.sim.target.to_numpy()
+    assert np.allclose(t[0], env.joint_lo, atol=1e-6) and np.allclose(t[2], env.joint_hi, atol=1e-6)
+    assert np.allclose(t[1], 0.5 * (env.joint_lo + env.joint_hi), atol=1e-6)
+
+
+# ---------------------------------------------------------------- rewards on crafted states
+def _terms(cfg, **kw):
+    n = 2
+    base = dict(vx=np.array([4.0, 1.0]), vy=np.array([0.0, 0.5]), dx=np.array([0.16, 0.04]),
+                pitch=np.array([0.1, -0.2]), pitch_prev=np.array([0.0, 0.0]),
+                tau_abs=np.full((n, 8), 10.0), tau_max=np.full(8, 400.0), qdd_sq=np.full((n, 8), 100.0),
+                contacts=np.array([[1, 1, 0, 0], [0, 0, 0, 0]], bool), fell=np.zeros(n, bool),
+                success=np.zeros(n, bool))
+    base.update(kw)
+    return reward_terms(cfg, **base)
+
+
+def test_drs_terms_hand_computed_and_coefficients_switch_with_contact():
+    cfg = RewardConfig(mode="drs", velocity_floor=None, torque_scale=1.0, acc_scale=1.0)
+    t = _terms(cfg)
+    assert t["velocity"][0] == pytest.approx(1.0) and t["velocity"][1] == pytest.approx(1 - 0.5 * 9)
+    # env 0: legs 0,1 in contact (4 joints with the text's small coefficients), legs 2,3 swing
+    assert t["torque"][0] == pytest.approx(-(4 * 0.00024 * 10 + 4 * 0.00096 * 10))
+    assert t["joint_acc"][0] == pytest.approx(-(4 * 0.0012 * 100 + 4 * 0.0024 * 100))
+    # env 1: all swing
+    assert t["torque"][1] == pytest.approx(-8 * 0.00096 * 10)
+    table = _terms(RewardConfig(mode="drs-table", velocity_floor=None, torque_scale=1.0, acc_scale=1.0))
+    assert table["torque"][0] == pytest.approx(-(4 * 0.00096 * 10 + 4 * 0.00024 * 10))
+    assert table["torque"][1] == pytest.approx(-8 * 0.00024 * 10)  # swing uses c5 in the table
+    static = _terms(RewardConfig(mode="static", velocity_floor=None, torque_scale=1.0, acc_scale=1.0))
+    assert static["torque"][0] == pytest.approx(static["torque"][1]) == pytest.approx(-8 * 0.0006 * 10)
+    # the text reading penalises swing more than contact, the table reading the reverse
+    c1 = _terms(cfg, contacts=np.ones((2, 4), bool))["torque"][0]
+    s1 = _terms(cfg, contacts=np.zeros((2, 4), bool))["torque"][0]
+    assert c1 > s1
+
+
+def test_velocity_target_floor_scales_and_fall():
+    t = _terms(RewardConfig(mode="drs", target="vxvy", velocity_floor=None))
+    assert t["velocity"][1] == pytest.approx(1 - 0.5 * (9 + 0.25))
+    t = _terms(RewardConfig(mode="drs", velocity_floor=0.0))
+    assert t["velocity"][1] == 0.0
+    t = _terms(RewardConfig(mode="drs", acc_scale=0.5, torque_scale=1.0, velocity_floor=None))
+    assert t["joint_acc"][1] == pytest.approx(-0.5 * 8 * 0.0024 * 100)
+    fell = _terms(RewardConfig(), fell=np.array([True, False]))
+    assert total(fell)[0] == -300.0 and fell["velocity"][0] == 0.0 and fell["torque"][0] == 0.0
+
+
+def test_baseline_reward_is_bipedal_walkers():
+    t = _terms(RewardConfig(mode="baseline"))
+    assert t["progress"][0] == pytest.approx(130 / 30 * 0.16)
+    assert t["angle"][0] == pytest.approx(-5 * 0.1)
+    assert t["torque"][0] == pytest.approx(-0.00035 * 80 * 8 * 10 / 400)
+    assert total(_terms(RewardConfig(mode="baseline"), fell=np.array([True, True])))[0] == -100.0
+
+
+def test_reward_modes_selectable_by_name_and_bad_names_rejected():
+    for mode in ("drs", "drs-table", "static", "baseline"):
+        env = tq.QuadVecEnv(num_envs=2, reward=mode)
+        assert env.config.reward.mode == mode
+    with pytest.raises(ValueError, match="reward"):
+        tq.QuadVecEnv(num_envs=2, reward="nope")
+    with pytest.raises(ValueError, match="target"):
+        RewardConfig(target="vz")
+
+
+@pytest.mark.parametrize("mode", ["drs", "drs-table", "static"])
+def test_default_reward_does_not_teach_falling(mode):
+    """Living must beat falling for untrained (random) and standing behaviour: with gamma 0.99
+    the break-even per-step reward is -300 (1 - 0.99) = -3.  The literal paper reward fails."""
+    env = tq.QuadVecEnv(num_envs=16, reward=mode)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    per_step = {}
+    for kind in ("random", "stand"):
+        rs = []
+        for _ in range(60):
+            a = rng.uniform(-1, 1, (16, 8)) if kind == "random" else _stance_action(env)
+            _, r, term, trunc, info = env.step(a)
+            rs.append(r[~info["fell"]])
+        per_step[kind] = float(np.concatenate(rs).mean())
+    assert per_step["random"] > -3.0 and per_step["stand"] > -3.0, per_step
+    paper = tq.QuadVecEnv(num_envs=16, reward=RewardConfig.paper(mode=mode))
+    paper.reset(seed=0)
+    rs = [paper.step(_stance_action(paper))[1] for _ in range(20)]
+    assert np.mean(rs) < -3.0  # standing still under the literal reward: falling is "cheaper"
+
+
+# ---------------------------------------------------------------- termination
+def _env_with_terrain(terrain, **kw):
+    env = tq.QuadVecEnv(num_envs=1, **kw)
+    env.reset(seed=0)
+    env.sim.set_terrain(terrain, env_ids=[0])
+    for f in ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x"):
+        getattr(env._terrain, f)[0] = getattr(tq.TerrainBatch.stack(
+            [terrain], n_samples=env._terrain.heights.shape[1], max_boxes=env._terrain.boxes.shape[1],
+            max_gaps=env._terrain.gaps.shape[1]), f)[0]
+    return env
+
+
+def test_fall_into_a_gap_terminates_with_p_fall():
+    x = 6.0
+    # a 4 m pit (the widest course gap) right under the front feet: the front drops in, the body hits
+    terrain = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Gap(x + 2.5, x + 6.5, -8.0)], end_x=90.0)
+    env = _env_with_terrain(terrain)
+    q = env.stance.copy()
+    env.sim.set_state(q[None])
+    env._q, env._qd = (a.astype(float) for a in env.sim.get_state())
+    fell = False
+    for _ in range(60):
+        obs, r, term, trunc, info = env.step(_stance_action(env))
+        if term[0]:
+            fell = True
+            assert info["fell"][0] and not info["success"][0]
+            assert r[0] == -300.0 and info["reward_fall"][0] == -300.0
+            assert info["_final_obs"][0] and info["final_info"]["fell"][0]
+            break
+    assert fell
+
+
+def test_success_at_the_end_line():
+    terrain = tq.Terrain.from_primitives([tq.Flat(0.0)], end_x=6.5)
+    env = _env_with_terrain(terrain)
+    env.sim.set_body_force(np.array([[300.0, 0.0, 0.0]]))  # shove it over the line
+    for _ in range(50):
+        obs, r, term, trunc, info = env.step(_stance_action(env))
+        if term[0]:
+            assert info["success"][0] and not info["fell"][0]
+            assert info["final_info"]["success"][0]
+            return
+    pytest.fail("never crossed the end line")
+
+
+def test_truncation_at_time_limit_counts_as_failure_not_fall():
+    env = tq.QuadVecEnv(num_envs=2, max_episode_steps=5, rough=False)
+    env.reset(seed=0)
+    for i in range(5):
+        obs, r, term, trunc, info = env.step(_stance_action(env))
+    assert trunc.all() and not term.any()
+    assert not info["fell"].any() and not info["success"].any()
+    fi = info["final_info"]
+    assert fi["_episode_length"].all() and np.all(fi["episode_length"] == 5)
+
+
+# ---------------------------------------------------------------- autoreset / API contract
+def test_same_step_autoreset_final_obs_and_masks():
+    env = tq.QuadVecEnv(num_envs=3, max_episode_steps=4)
+    assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    obs, _ = env.reset(seed=3)
+    for _ in range(3):
+        obs, r, term, trunc, info = env.step(_stance_action(env))
+        assert "final_obs" not in info
+    last_q = env.sim.get_state()[0].copy()
+    obs, r, term, trunc, info = env.step(_stance_action(env))
+    assert trunc.all()
+    assert info["_final_obs"].all() and info["final_obs"].shape == (3, 44)
+    # the returned obs is the new episode's first: the robot is back at the start pose
+    q, _ = env.sim.get_state()
+    assert np.allclose(q[:, 0], env.stance[0], atol=1e-5)
+    assert np.allclose(obs[:, 4:20:2], env.stance[3:], atol=1e-5)
+    assert not np.allclose(info["final_obs"], obs)
+    assert info["final_obs"][0, 0] == pytest.approx(info["final_obs"][0, 0])
+    for k, v in info.items():
+        if not k.startswith("_") and k not in ("final_obs", "final_info"):
+            assert f"_{k}" in info and v.shape[0] == 3
+
+
+def test_check_env_and_registered_ids():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("TaichiQuad-v0")
+    check_env(env.unwrapped)
+    assert env.unwrapped.config.course.rough
+    flat = gym.make("TaichiQuadFlat-v0")
+    assert not flat.unwrapped.config.course.rough
+    vec = gym.make_vec("TaichiQuad-v0", num_envs=5)
+    assert isinstance(vec, tq.QuadVecEnv) and vec.num_envs == 5
+    obs, _ = vec.reset(seed=0)
+    assert obs.shape == (5, 44)
+    obs, r, term, trunc, info = vec.step(vec.action_space.sample())
+    assert r.shape == (5,) and term.dtype == bool
+
+
+def test_gymnasium_episode_statistics_wrapper_works():
+    vec = gym.wrappers.vector.RecordEpisodeStatistics(tq.QuadVecEnv(num_envs=2, max_episode_steps=3))
+    vec.reset(seed=0)
+    for _ in range(3):
+        *_, info = vec.step(vec.action_space.sample())
+    assert "episode" in info and info["_episode"].all()
+
+
+# ---------------------------------------------------------------- bad input, blow-ups, determinism
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((3, 7), np.float32), "shape"),
+    (np.zeros((2, 3, 8), np.float32), "shape"),
+    (np.zeros((3, 8), np.int64), "dtype"),
+    (np.full((3, 8), np.nan, np.float32), "non-finite"),
+    (np.full((3, 8), np.inf), "non-finite"),
+    ([["a"] * 8] * 3, "dtype"),
+])
+def test_bad_actions_raise_without_state_change(bad, match):
+    env = tq.QuadVecEnv(num_envs=3)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    before = env.sim.get_state()
+    t_before = env._t.copy()
+    with pytest.raises(ValueError, match=match):
+        env.step(bad)
+    after = env.sim.get_state()
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+    assert np.array_equal(t_before, env._t)
+
+
+def test_blowup_in_one_env_resets_it_and_flags_it():
+    env = tq.QuadVecEnv(num_envs=3)
+    env.reset(seed=0)
+    q, qd = env.sim.get_state()
+    qd[1, 2] = 1e5  # sabotage env 1
+    env.sim.set_state(q, qd)
+    obs, r, term, trunc, info = env.step(_stance_action(env))
+    assert info["blowup"].tolist() == [False, True, False]
+    assert trunc[1] and not term[1] and r[1] == 0.0
+    assert env.blowup_count == 1
+    assert np.all(np.isfinite(obs))
+    assert not env.sim.blowup_flags.any()  # env 1 was reset
+    obs, r, term, trunc, info = env.step(_stance_action(env))
+    assert not info["blowup"].any()
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20)
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(7)
+        out = [obs]
+        for _ in range(30):
+            obs, r, *_ = env.step(rng.uniform(-1, 1, (4, 8)).astype(np.float32))
+            out.append(obs)
+            out.append(r[:, None].repeat(44, 1).astype(np.float32))
+        return np.stack(out)
+
+    a, b, c = run(5), run(5), run(6)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_single_env_api_and_render():
+    env = tq.QuadEnv(render_mode="rgb_array")
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (44,)
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert isinstance(r, float) and isinstance(info["x"], float)
+    frame = env.render()
+    assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 5  # sky, ground, body, legs, rays
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3, np.float32))
