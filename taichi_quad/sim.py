@@ -259,6 +259,33 @@ class Simulator:
         if len(ids):
             self._set_body_force(ids, f)
 
+    def reset_envs(self, env_ids, q, qd=None, targets=None, body_force=None) -> None:
+        """:meth:`set_state` plus, in the same launch, new joint targets (n, 8) and body forces
+        (n, 3) for the envs ``env_ids`` (each None: targets = q's joint angles, force = 0)."""
+        ids = self._ids(env_ids)
+        q = self._rows("q", q, len(ids), N_Q)
+        self.set_state(q, qd, ids)  # validates and clears contact state
+        t = q[:, 3:] if targets is None else self._rows("targets", targets, len(ids), N_JOINTS)
+        f = np.zeros((len(ids), 3), self.np_float) if body_force is None else self._rows("body_force", body_force, len(ids), 3)
+        if len(ids):
+            self._set_controls(ids, np.ascontiguousarray(t), f)
+
+    def read_outputs(self) -> dict:
+        """All per-env results of the last call in one launch (NumPy arrays): ``q``, ``qd``
+        (n, 11), ``foot_contacts`` (n, 4) bool, ``body_contacts`` (n,) bool, ``blowup`` (n,) bool,
+        ``mean_abs_torques``, ``joint_accelerations``, ``joint_acceleration_sq`` (n, 8)."""
+        n = self.n_envs
+        f = self.np_float
+        out = dict(q=np.empty((n, N_Q), f), qd=np.empty((n, N_Q), f), foot_contacts=np.empty((n, N_LEGS), np.int32),
+                   body_contacts=np.empty(n, np.int32), blowup=np.empty(n, np.int32),
+                   mean_abs_torques=np.empty((n, N_JOINTS), f), joint_accelerations=np.empty((n, N_JOINTS), f),
+                   joint_acceleration_sq=np.empty((n, N_JOINTS), f))
+        self._read_outputs(out["q"], out["qd"], out["foot_contacts"], out["body_contacts"], out["blowup"],
+                           out["mean_abs_torques"], out["joint_accelerations"], out["joint_acceleration_sq"])
+        for k in ("foot_contacts", "body_contacts", "blowup"):
+            out[k] = out[k].astype(bool)
+        return out
+
     def set_terrain(self, terrain: Union[Terrain, TerrainBatch], env_ids=None) -> None:
         """Give envs a new terrain: a :class:`Terrain` (copied to each) or a
         :class:`TerrainBatch` with one row per env id."""
@@ -458,6 +485,33 @@ class Simulator:
                 self.foot_contact[e, k] = 0
             self.body_contact[e] = 0
             self.blowup[e] = 0
+
+    @ti.kernel
+    def _set_controls(self, ids: ti.types.ndarray(), t: ti.types.ndarray(), f: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for r in range(ids.shape[0]):
+            e = ids[r]
+            for j in range(N_JOINTS):
+                self.target[e, j] = t[r, j]
+            self.body_force[e] = ti.Vector([f[r, 0], f[r, 1], f[r, 2]])
+
+    @ti.kernel
+    def _read_outputs(self, q: ti.types.ndarray(), qd: ti.types.ndarray(), feet: ti.types.ndarray(),
+                      body: ti.types.ndarray(), blow: ti.types.ndarray(), tau: ti.types.ndarray(),
+                      qdd: ti.types.ndarray(), qdd_sq: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for e in range(self.n_envs):
+            for i in range(N_Q):
+                q[e, i] = self.q[e, i]
+                qd[e, i] = self.qd[e, i]
+            for k in range(N_LEGS):
+                feet[e, k] = self.foot_contact[e, k]
+            for j in range(N_JOINTS):
+                tau[e, j] = self.tau_abs_mean[e, j]
+                qdd[e, j] = self.qdd_mean[e, j]
+                qdd_sq[e, j] = self.qdd_sq_mean[e, j]
+            body[e] = self.body_contact[e]
+            blow[e] = self.blowup[e]
 
     @ti.kernel
     def _sdf(self, ids: ti.types.ndarray(), p: ti.types.ndarray(), d: ti.types.ndarray(), n: ti.types.ndarray()):

@@ -156,6 +156,8 @@ class QuadVecEnv(VectorEnv):
         self._terrain = None
         self._pool = None
         self._last_lidar = np.zeros((n, cfg.lidar.n_rays), np.float32)
+        self._feet = np.zeros((n, N_LEGS), bool)
+        self._obs = np.zeros((n, OBS_DIM), np.float32)
 
     # ------------------------------------------------------------------
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -165,8 +167,7 @@ class QuadVecEnv(VectorEnv):
         ids = np.arange(self.num_envs)
         self._reset_idx(ids)
         self._ready = True
-        self._q, self._qd = (a.astype(np.float64) for a in self.sim.get_state())
-        obs = self._observe(self.sim.lidar())
+        obs = self._observe(self.sim.lidar()).copy()
         info = {"x": self._q[:, 0].copy(), "_x": np.ones(self.num_envs, bool)}
         return obs, info
 
@@ -180,29 +181,31 @@ class QuadVecEnv(VectorEnv):
                                                max_boxes=batch.boxes.shape[1], max_gaps=batch.gaps.shape[1])
         for f in ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x"):
             getattr(self._terrain, f)[ids] = getattr(batch, f)
-        self.sim.set_state(np.tile(self.stance, (len(ids), 1)), env_ids=ids)
-        self.sim.set_targets(np.tile(self.stance[3:], (len(ids), 1)), env_ids=ids)
         force = np.zeros((len(ids), 3))
         force[:, 0] = self.np_random.uniform(-self.config.init_force, self.config.init_force, len(ids))
-        self.sim.set_body_force(force, env_ids=ids)
+        stance = np.tile(self.stance, (len(ids), 1))
+        self.sim.reset_envs(ids, stance, targets=stance[:, 3:], body_force=force)
+        self._q[ids] = self.stance
+        self._qd[ids] = 0.0
+        self._feet[ids] = False  # set_state clears the contact flags
         self._push[ids] = True
         self._t[ids] = 0
         self._ret[ids] = 0.0
 
-    def _observe(self, lidar) -> np.ndarray:
-        q, qd = self._q, self._qd
-        obs = np.empty((self.num_envs, OBS_DIM), np.float32)
-        obs[:, 0] = q[:, 2]
-        obs[:, 1] = qd[:, 2]
-        obs[:, 2] = qd[:, 0]
-        obs[:, 3] = qd[:, 1]
-        obs[:, 4:20:2] = q[:, 3:]
-        obs[:, 5:20:2] = qd[:, 3:]
-        obs[:, OBS_LAYOUT["contacts"]] = self.sim.foot_contacts
-        obs[:, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
-        self._last_lidar = np.asarray(lidar, np.float32)
-        np.clip(obs, -self.config.obs_clip, self.config.obs_clip, out=obs)
-        if not np.all(np.isfinite(obs)):  # cannot happen: blow-ups are reset before this
+    def _observe(self, lidar, rows=slice(None)) -> np.ndarray:
+        """Fill the observation rows ``rows`` of ``self._obs`` from the cached state."""
+        q, qd, obs = self._q[rows], self._qd[rows], self._obs
+        obs[rows, 0] = q[:, 2]
+        obs[rows, 1] = qd[:, 2]
+        obs[rows, 2] = qd[:, 0]
+        obs[rows, 3] = qd[:, 1]
+        obs[rows, 4:20:2] = q[:, 3:]
+        obs[rows, 5:20:2] = qd[:, 3:]
+        obs[rows, OBS_LAYOUT["contacts"]] = self._feet[rows]
+        obs[rows, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
+        self._last_lidar[rows] = lidar
+        np.clip(obs[rows], -self.config.obs_clip, self.config.obs_clip, out=obs[rows])
+        if not np.all(np.isfinite(obs[rows])):  # cannot happen: blow-ups are reset before this
             raise RuntimeError("non-finite observation")
         return obs
 
@@ -220,12 +223,13 @@ class QuadVecEnv(VectorEnv):
         if len(pushed):
             self.sim.set_body_force(np.zeros((len(pushed), 3)), env_ids=pushed)
             self._push[:] = False
-        q, qd = self.sim.get_state()
-        self._q, self._qd = q.astype(np.float64), qd.astype(np.float64)
+        out = self.sim.read_outputs()
+        self._q, self._qd = out["q"].astype(np.float64), out["qd"].astype(np.float64)
+        self._feet = out["foot_contacts"]
         self._t += 1
         # ---- termination ----
-        blow = self.sim.blowup_flags
-        fell = self.sim.body_contacts & ~blow
+        blow = out["blowup"]
+        fell = out["body_contacts"] & ~blow
         end_x = self._terrain.end_x
         success = (self._q[:, 0] > end_x) & ~fell & ~blow
         terminated = fell | success
@@ -233,10 +237,10 @@ class QuadVecEnv(VectorEnv):
         # ---- reward ----
         dt = self.sim.config.step_dt
         rc = self.config.reward
-        qdd_sq = self.sim.joint_accelerations.astype(np.float64) ** 2 if rc.qdd == "step" \
-            else self.sim.joint_acceleration_sq.astype(np.float64)
-        tau_abs = self.sim.mean_abs_torques.astype(np.float64)
-        contacts = self.sim.foot_contacts
+        qdd_sq = out["joint_accelerations"].astype(np.float64) ** 2 if rc.qdd == "step" \
+            else out["joint_acceleration_sq"].astype(np.float64)
+        tau_abs = out["mean_abs_torques"].astype(np.float64)
+        contacts = self._feet
         terms = reward_terms(rc, vx=(self._q[:, 0] - x0) / dt, vy=(self._q[:, 1] - y0) / dt, dx=self._q[:, 0] - x0,
                              pitch=self._q[:, 2], pitch_prev=pitch0, tau_abs=tau_abs,
                              tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
@@ -256,8 +260,7 @@ class QuadVecEnv(VectorEnv):
         for k in list(info):
             info[f"_{k}"] = ones
         done = terminated | truncated
-        lidar = self.sim.lidar()
-        obs = self._observe(lidar)
+        obs = self._observe(self.sim.lidar())
         if blow.any():
             self.blowup_count += int(blow.sum())
         if done.any() and self.autoreset:
@@ -274,12 +277,8 @@ class QuadVecEnv(VectorEnv):
             info["_final_info"] = done.copy()
             # ---- reset finished envs, then observe them anew ----
             self._reset_idx(ids)
-            q, qd = self.sim.get_state()
-            self._q[ids], self._qd[ids] = q[ids], qd[ids]
-            lidar = lidar.copy()
-            lidar[ids] = self.sim.lidar(env_ids=ids)
-            obs = self._observe(lidar)
-        return obs, reward.astype(np.float64), terminated, truncated, info
+            obs = self._observe(self.sim.lidar(env_ids=ids), rows=ids)
+        return obs.copy(), reward.astype(np.float64), terminated, truncated, info
 
     # ------------------------------------------------------------------
     def render(self):

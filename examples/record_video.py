@@ -1,0 +1,73 @@
+"""Record a video of one env through the env's renderer (mp4 and/or gif, via imageio).
+
+    python examples/record_video.py [--steps 250] [--policy random|stand|sine] [--flat]
+                                    [--mp4 videos/run.mp4] [--gif videos/run.gif] [--seed 0]
+
+A trained policy can be recorded once the PPO trainer exists (rl/); here the actions come from
+a simple built-in controller.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import taichi_quad as tq  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--steps", type=int, default=250)
+    ap.add_argument("--policy", default="sine", choices=["random", "stand", "sine"])
+    ap.add_argument("--flat", action="store_true", help="flat course instead of rough")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--size", type=int, nargs=2, default=[600, 400], metavar=("W", "H"))
+    ap.add_argument("--mp4", default="videos/run.mp4", help="'' to skip")
+    ap.add_argument("--gif", default="videos/run.gif", help="'' to skip")
+    args = ap.parse_args()
+    if args.steps < 1:
+        ap.error("--steps must be >= 1")
+    import imageio.v2 as imageio
+
+    tq.init(args.arch)
+    env = tq.QuadVecEnv(num_envs=1, rough=not args.flat, render_mode="rgb_array", render_size=tuple(args.size),
+                        autoreset=False)
+    env.reset(seed=args.seed)
+    rng = np.random.default_rng(args.seed)
+    stance = 2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1
+    frames = [env.render()]
+    t_render = 0.0
+    for t in range(args.steps):
+        if args.policy == "random":
+            a = rng.uniform(-1, 1, 8)
+        elif args.policy == "stand":
+            a = stance
+        else:  # a crude 2 Hz bound
+            ph = 2 * np.pi * 2.0 * t * 0.04
+            a = stance.copy()
+            a[0::2] += 0.35 * np.array([np.sin(ph), np.sin(ph), np.sin(ph + np.pi), np.sin(ph + np.pi)])
+            a[1::2] += 0.25 * np.array([np.cos(ph), np.cos(ph), np.cos(ph + np.pi), np.cos(ph + np.pi)])
+        _, r, term, trunc, info = env.step(np.clip(a, -1, 1)[None].astype(np.float32))
+        t0 = time.perf_counter()
+        frames.append(env.render())
+        t_render += time.perf_counter() - t0
+        if term[0] or trunc[0]:
+            why = "fell" if info["fell"][0] else "success" if info["success"][0] else "time limit"
+            print(f"episode ended at step {t + 1}: {why}, x = {info['x'][0]:.1f} m")
+            break
+    print(f"{len(frames)} frames, render {len(frames) / max(t_render, 1e-9):.0f} frames/s")
+    if args.mp4:
+        Path(args.mp4).parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(args.mp4, frames, fps=25, macro_block_size=8)
+        print(f"wrote {args.mp4}")
+    if args.gif:
+        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(args.gif, frames[::2], duration=80, loop=0)  # 12.5 frames/s keeps it small
+        print(f"wrote {args.gif}")
+
+
+if __name__ == "__main__":
+    main()
