@@ -281,6 +281,47 @@ class QuadVecEnv(VectorEnv):
         return obs.copy(), reward.astype(np.float64), terminated, truncated, info
 
     # ------------------------------------------------------------------
+    def get_state_dict(self) -> dict:
+        """Everything needed to continue exactly where this env is (for checkpoints)."""
+        sim = self.sim
+        fields = ("q", "qd", "anchor", "in_contact", "target", "body_force", "blowup", "foot_contact")
+        pool = self._pool
+        return dict(
+            sim={f: getattr(sim, f).to_numpy() for f in fields},
+            terrain={f: getattr(self._terrain, f).copy() for f in
+                     ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x")},
+            t=self._t.copy(), ret=self._ret.copy(), q=self._q.copy(), qd=self._qd.copy(), feet=self._feet.copy(),
+            obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
+            rng=self.np_random.bit_generator.state, blowup_count=self.blowup_count,
+            pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in
+                                                         ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x")},
+            pool_next=pool._next,
+        )
+
+    def set_state_dict(self, d: dict) -> None:
+        """Restore :meth:`get_state_dict` (same num_envs and config)."""
+        if d["t"].shape[0] != self.num_envs:
+            raise ValueError(f"state dict is for {d['t'].shape[0]} envs, this env has {self.num_envs}")
+        if not self._ready:
+            self.reset()
+        self._terrain = TerrainBatch(**{f: v.copy() for f, v in d["terrain"].items()})
+        self.sim.set_terrain(self._terrain)
+        for f, v in d["sim"].items():
+            getattr(self.sim, f).from_numpy(v)
+        self._t, self._ret, self._q, self._qd = d["t"].copy(), d["ret"].copy(), d["q"].copy(), d["qd"].copy()
+        self._feet, self._obs, self._push = d["feet"].copy(), d["obs"].copy(), d["push"].copy()
+        self._last_lidar = d["last_lidar"].copy()
+        self.np_random.bit_generator.state = d["rng"]
+        self.blowup_count = d["blowup_count"]
+        self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
+        if d["pool_batch"] is not None:
+            self._pool._batch = TerrainBatch(**{f: v.copy() for f, v in d["pool_batch"].items()})
+        self._pool._next = d["pool_next"]
+
+    @property
+    def last_obs(self) -> np.ndarray:
+        return self._obs.copy()
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
