@@ -301,7 +301,9 @@ def make_env(cfg: PPOConfig, seed_offset: int = 0):
     if cfg.env_id in tq.envs.ENV_IDS:
         tq.init(cfg.arch)
         return gym.make_vec(cfg.env_id, num_envs=cfg.envs, reward=cfg.reward, target=cfg.target, blind=cfg.blind)
-    env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync")
+    # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
+    env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
+                       vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))
     return gym.wrappers.vector.RecordEpisodeStatistics(env)
 
 
@@ -424,12 +426,13 @@ class Trainer:
             nobs, r, term, trunc, info = self.env.step(a.numpy())
             done = term | trunc
             nxt = nobs
-            if done.any() and "final_obs" in info:
-                nxt = nobs.copy()
-                fo = info["final_obs"]
-                mask = info["_final_obs"]
-                nxt[mask] = np.stack(fo[mask]) if fo.dtype == object else fo[mask]
-                self._record_episodes(info, mask)
+            if done.any():
+                if "final_obs" in info:
+                    nxt = nobs.copy()
+                    fo = info["final_obs"]
+                    mask = info["_final_obs"]
+                    nxt[mask] = np.stack(fo[mask]) if fo.dtype == object else fo[mask]
+                self._record_episodes(info, done)
             with torch.no_grad():
                 nv = self.model.value(torch.as_tensor(self._norm_obs(nxt)))
             for k, val in (("obs", o), ("act", a), ("logp", logp), ("val", v), ("rew", torch.as_tensor(r, dtype=torch.float32)),

@@ -1,0 +1,86 @@
+"""Evaluate a PPO checkpoint on fresh courses: 100 rough + 100 flat episodes (both with
+obstacles), deterministic policy (the Gaussian's mean), batched, on seeds training never uses.
+
+    python rl/evaluate.py runs/<name>/checkpoints/last.pt [--episodes 100] [--out eval.json]
+
+Prints and writes JSON: success rate, fall rate, mean speed (m/s, over each episode) and mean
+progress (m) per terrain.  Training seeds its envs with --seed (default 0); evaluation uses
+the seeds 2**20 + k, disjoint from any training seed below 2**20.
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "rl"))
+from ppo import ActorCritic, PPOConfig, RunningNorm, load_checkpoint  # noqa: E402
+
+EVAL_SEED_BASE = 2**20
+
+
+def load_policy(path):
+    d = load_checkpoint(path)
+    cfg = PPOConfig(**{k: (tuple(v) if k == "hidden" else v) for k, v in d["config"].items()})
+    model = ActorCritic(44, 8, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
+    model.load_state_dict(d["model"])
+    model.eval()
+    norm = None
+    if d["obs_norm"] is not None:
+        norm = RunningNorm(44)
+        norm.load_state_dict(d["obs_norm"])
+    return cfg, model, norm
+
+
+def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
+    import taichi_quad as tq
+
+    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, reward=cfg.reward, target=cfg.target, blind=cfg.blind)
+    obs, _ = env.reset(seed=seed)
+    done = np.zeros(episodes, bool)
+    res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps")}
+    while not done.all():
+        o = norm(obs) if norm is not None else obs
+        with torch.no_grad():
+            a, *_ = model.act(torch.as_tensor(o, dtype=torch.float32), deterministic=True)
+        obs, r, term, trunc, info = env.step(a.numpy())
+        ended = (term | trunc) & ~done
+        if ended.any():
+            fi = info["final_info"]
+            res["success"][ended] = fi["success"][ended]
+            res["fell"][ended] = fi["fell"][ended]
+            res["progress"][ended] = fi["progress"][ended]
+            res["steps"][ended] = fi["episode_length"][ended]
+            done |= ended
+    speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
+    return dict(episodes=episodes, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
+                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--out", default="")
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    import taichi_quad as tq
+
+    tq.init(args.arch)
+    cfg, model, norm = load_policy(args.checkpoint)
+    out = dict(checkpoint=str(args.checkpoint))
+    for k, rough in enumerate((True, False)):
+        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, EVAL_SEED_BASE + k)
+    print(json.dumps(out, indent=1))
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

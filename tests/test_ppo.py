@@ -1,0 +1,185 @@
+"""PPO pieces: GAE worked example, KL adaptation, value clamp, a tiny env PPO must solve,
+checkpoints (exact resume, bad files), and subprocess runs of rl/ppo.py and rl/evaluate.py."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "rl"))
+import ppo  # noqa: E402
+
+pytestmark = pytest.mark.usefixtures("f32")
+
+
+def test_gae_worked_example_with_termination_and_truncation():
+    # one env, 4 steps: step 1 terminates, step 3 is truncated (bootstrap from V(final_obs) = 5)
+    g, lam = 0.9, 0.5
+    r = torch.tensor([[1.0], [2.0], [0.5], [1.0]])
+    v = torch.tensor([[0.5], [1.0], [2.0], [3.0]])
+    nv = torch.tensor([[1.0], [9.0], [3.0], [5.0]])  # V of the state after each step
+    term = torch.tensor([[0.0], [1.0], [0.0], [0.0]])
+    trunc = torch.tensor([[0.0], [0.0], [0.0], [1.0]])
+    adv, ret = ppo.gae(r, v, nv, term, trunc, g, lam)
+    d3 = 1.0 + 0.9 * 5.0 - 3.0  # truncated: bootstrap, no recursion past it
+    d2 = 0.5 + 0.9 * 3.0 - 2.0
+    d1 = 2.0 - 1.0  # terminated: no bootstrap
+    d0 = 1.0 + 0.9 * 1.0 - 0.5
+    expected = [d0 + g * lam * d1, d1, d2 + g * lam * d3, d3]
+    assert torch.allclose(adv[:, 0], torch.tensor(expected))
+    assert torch.allclose(ret, adv + v)
+
+
+def test_kl_coeff_and_lr_adaptation():
+    assert ppo.adapt_kl_coeff(1.0, 0.03, 0.01) == 1.5
+    assert ppo.adapt_kl_coeff(1.0, 0.004, 0.01) == 0.5
+    assert ppo.adapt_kl_coeff(1.0, 0.01, 0.01) == 1.0
+    assert ppo.adapt_lr(1e-3, 0.05, 0.01) == pytest.approx(1e-3 / 1.5)
+    assert ppo.adapt_lr(1e-3, 0.001, 0.01) == pytest.approx(1.5e-3)
+    assert ppo.adapt_lr(1e-5, 1.0, 0.01) == 1e-5  # floor
+
+
+def test_value_loss_clamp_zeroes_gradient_beyond_clip():
+    v = torch.tensor([0.0, 0.0], requires_grad=True)
+    target = torch.tensor([1.0, 10.0])  # squared errors 1 and 100
+    loss = ppo.value_loss(v, target, vf_clip=10.0)
+    assert loss.item() == pytest.approx((1.0 + 10.0) / 2)
+    loss.backward()
+    assert v.grad[0].item() == pytest.approx(-1.0) and v.grad[1].item() == 0.0
+    assert ppo.value_loss(v.detach(), target, 0.0).item() == pytest.approx(50.5)
+
+
+def test_gaussian_kl_is_zero_for_equal_and_positive_otherwise():
+    mu, ls = torch.zeros(3, 2), torch.zeros(3, 2)
+    assert torch.allclose(ppo.gaussian_kl(mu, ls, mu, ls), torch.zeros(3))
+    assert (ppo.gaussian_kl(mu, ls, mu + 0.5, ls - 0.2) > 0).all()
+
+
+class TinyTarget(gym.Env):
+    """Observe a target t in [-1, 1]; the action should equal it; one step per episode."""
+
+    observation_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = self.np_random.uniform(-1, 1, 1).astype(np.float32)
+        return self.t.copy(), {}
+
+    def step(self, a):
+        r = -float((np.clip(a[0], -2, 2) - self.t[0]) ** 2)
+        obs, _ = self.reset()
+        return obs, r, True, False, {}
+
+
+gym.register("TinyTarget-v0", entry_point=TinyTarget)
+
+
+def test_ppo_solves_a_tiny_env_quickly(tmp_path):
+    cfg = ppo.PPOConfig(env_id="TinyTarget-v0", envs=16, rollout_steps=16, total_steps=40_000, lr=3e-3,
+                        lr_schedule="fixed", ent_coef=0.0, progress=False, out_dir=str(tmp_path), run_name="tiny",
+                        hidden=(32, 32), checkpoint_every=1000)
+    t0 = time.time()
+    tr = ppo.Trainer(cfg)
+    tr.train(tmp_path / "tiny")
+    assert time.time() - t0 < 60
+    # deterministic policy: squared error far below a random policy's (~0.67 for uniform a)
+    obs = np.linspace(-1, 1, 41, dtype=np.float32)[:, None]
+    with torch.no_grad():
+        a, *_ = tr.model.act(torch.as_tensor(tr.norm(obs)), deterministic=True)
+    mse = float(((a.numpy() - obs) ** 2).mean())
+    assert mse < 0.02, mse
+    lines = (tmp_path / "tiny" / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(lines[-1])["episode_return"] > -0.05
+
+
+def _quad_cfg(tmp_path, name, total, **kw):
+    base = dict(env_id="TaichiQuad-v0", envs=8, rollout_steps=8, total_steps=total, progress=False,
+                out_dir=str(tmp_path), run_name=name, checkpoint_every=2, hidden=(32, 32))
+    base.update(kw)
+    return ppo.PPOConfig(**base)
+
+
+def _params(model):
+    return torch.cat([p.detach().flatten() for p in model.parameters()])
+
+
+def test_resume_continues_exactly(tmp_path):
+    per_iter = 64
+    full = ppo.Trainer(_quad_cfg(tmp_path, "full", 4 * per_iter))
+    full.train(tmp_path / "full")
+    first = ppo.Trainer(_quad_cfg(tmp_path, "part", 2 * per_iter))
+    first.train(tmp_path / "part")
+    ck = tmp_path / "part" / "checkpoints" / "last.pt"
+    resumed = ppo.Trainer(_quad_cfg(tmp_path, "part", 4 * per_iter, resume=str(ck)))
+    assert resumed.iteration == 2
+    resumed.train(tmp_path / "part")
+    assert resumed.iteration == 4 and resumed.global_step == full.global_step
+    assert torch.equal(_params(resumed.model), _params(full.model))
+    assert np.allclose(resumed.norm.mean, full.norm.mean)
+
+
+def test_bad_checkpoints_give_clear_errors(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(SystemExit, match="not a readable checkpoint"):
+        ppo.load_checkpoint(bad)
+    with pytest.raises(SystemExit, match="does not exist"):
+        ppo.load_checkpoint(tmp_path / "missing.pt")
+    tr = ppo.Trainer(_quad_cfg(tmp_path, "a", 64))
+    tr.train(tmp_path / "a")
+    ck = tmp_path / "a" / "checkpoints" / "last.pt"
+    other = _quad_cfg(tmp_path, "a", 128, lr=0.1234)
+    with pytest.raises(SystemExit, match="different config.*lr"):
+        ppo.load_checkpoint(ck, other)
+
+
+def test_cli_smoke_run_writes_logs_checkpoints_and_evaluates(tmp_path):
+    env = dict(os.environ)
+    r = subprocess.run([sys.executable, str(ROOT / "rl" / "ppo.py"), "--envs", "8", "--rollout-steps", "8",
+                        "--total-steps", "128", "--hidden", "32", "32", "--out-dir", str(tmp_path), "--run-name",
+                        "smoke", "--checkpoint-every", "1"], capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    run = tmp_path / "smoke"
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["config"]["envs"] == 8 and len(cfg["git_commit"]) >= 7
+    rows = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 2
+    for key in ("reward_velocity", "reward_torque", "reward_joint_acc", "entropy", "kl", "kl_coeff", "policy_loss",
+                "value_loss", "collect_s", "update_s", "success_rate", "fall_rate"):
+        assert key in rows[-1]
+    assert list(run.glob("events.out.tfevents.*"))
+    assert (run / "checkpoints" / "last.pt").is_file() and (run / "checkpoints" / "iter_00001.pt").is_file()
+    out = tmp_path / "eval.json"
+    r = subprocess.run([sys.executable, str(ROOT / "rl" / "evaluate.py"), str(run / "checkpoints" / "last.pt"),
+                        "--episodes", "3", "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = json.loads(out.read_text())
+    for terrain in ("rough", "flat"):
+        assert set(res[terrain]) >= {"success_rate", "fall_rate", "mean_speed", "mean_progress"}
+        assert res[terrain]["episodes"] == 3
+
+
+def test_ctrl_c_writes_a_checkpoint(tmp_path):
+    p = subprocess.Popen([sys.executable, str(ROOT / "rl" / "ppo.py"), "--envs", "8", "--rollout-steps", "8",
+                          "--total-steps", "10000000", "--hidden", "32", "32", "--out-dir", str(tmp_path), "--run-name",
+                          "sig", "--progress", "false"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         cwd=ROOT)
+    metrics = tmp_path / "sig" / "metrics.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < 300 and not (metrics.exists() and metrics.read_text().count("\n") >= 2):
+        time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 0, out
+    assert "interrupted" in out
+    d = ppo.load_checkpoint(tmp_path / "sig" / "checkpoints" / "last.pt")
+    assert d["iteration"] >= 2
