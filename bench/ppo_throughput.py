@@ -1,0 +1,55 @@
+"""End-to-end PPO training throughput on TaichiQuad-v0 for both presets, side by side in one run.
+
+Runs each preset for a fixed number of iterations at --envs N and reports env samples/s
+overall, with collection (env stepping + policy inference) and update (SGD) times separately.
+
+    python bench/ppo_throughput.py [--envs 512] [--iterations 6] [--out bench/results/ppo_throughput.json]
+"""
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "rl"))
+sys.path.insert(0, str(ROOT / "bench"))
+import ppo  # noqa: E402
+from sim_throughput import git_commit, machine  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--envs", type=int, default=512)
+    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--out", default="bench/results/ppo_throughput.json")
+    args = ap.parse_args()
+    res = dict(machine=machine(), commit=git_commit(), envs=args.envs, presets={})
+    for preset in ("parallel", "paper"):
+        kw = dict(ppo.PRESETS[preset])
+        cfg = ppo.PPOConfig(**{**kw, "preset": preset, "envs": args.envs, "progress": False, "checkpoint_every": 10**6})
+        cfg.total_steps = cfg.steps_per_env * cfg.envs * args.iterations
+        with tempfile.TemporaryDirectory() as d:
+            tr = ppo.Trainer(cfg)
+            tr.train(Path(d) / "run")
+            rows = [json.loads(l) for l in (Path(d) / "run" / "metrics.jsonl").read_text().splitlines()][1:]  # skip compile
+        per_iter = cfg.steps_per_env * cfg.envs
+        c = float(np.mean([r["collect_s"] for r in rows]))
+        u = float(np.mean([r["update_s"] for r in rows]))
+        res["presets"][preset] = dict(samples_per_iteration=per_iter, collect_s=c, update_s=u,
+                                      samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
+                                      sgd_steps_per_iteration=cfg.epochs * max(1, per_iter // (cfg.minibatch_size or per_iter // cfg.minibatches)))
+        print(preset, res["presets"][preset], flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(res, indent=1))
+    print("\n| preset | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for k, r in res["presets"].items():
+        print(f"| {k} | {r['samples_per_iteration']} | {r['collect_s']:.2f} | {r['update_s']:.2f} | "
+              f"{r['samples_per_s']:,.0f} | {r['collect_samples_per_s']:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()
