@@ -27,7 +27,6 @@ Shapes: every per-env array is ``(n_envs, ...)``.  Getters return NumPy copies; 
 arch's device, without a copy).
 """
 
-import math
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -404,13 +403,6 @@ class Simulator:
     # ==================================================================
     # Kernels: small helpers
     # ==================================================================
-    @ti.kernel
-    def _sum_i32(self, f: ti.template()) -> ti.i32:
-        s = 0
-        for i in f:
-            s += f[i]
-        return s
-
     @ti.kernel
     def _set_rows(self, f: ti.template(), ids: ti.types.ndarray(), vals: ti.types.ndarray()):
         ti.loop_config(serialize=True)

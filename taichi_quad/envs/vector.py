@@ -97,7 +97,7 @@ class QuadVecEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward="drs", target: Optional[str] = None,
+    def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
                  config: Optional[EnvConfig] = None, render_mode: Optional[str] = None, render_env: int = 0,
                  render_size=(600, 400), arch: Optional[str] = None, blind: Optional[bool] = None,
                  max_episode_steps: Optional[int] = None, autoreset: bool = True):
@@ -107,9 +107,7 @@ class QuadVecEnv(VectorEnv):
         overrides = {}
         if rough is not None:
             overrides["course"] = replace(cfg.course, rough=bool(rough))
-        rew = make_reward(reward) if not isinstance(reward, RewardConfig) else reward
-        if config is not None and reward == "drs":
-            rew = cfg.reward  # an explicit config wins over the default name
+        rew = cfg.reward if reward is None else make_reward(reward)  # a name, or a RewardConfig
         if target is not None:
             rew = replace(rew, target=target)
         overrides["reward"] = rew
