@@ -299,7 +299,9 @@ def make_env(cfg: PPOConfig, seed_offset: int = 0):
     import taichi_quad as tq
 
     if cfg.env_id in tq.envs.ENV_IDS:
-        tq.init(cfg.arch)
+        from taichi_quad.envs.vector import ensure_taichi
+
+        ensure_taichi(cfg.arch)  # main() initialises Taichi; library callers may have already
         return gym.make_vec(cfg.env_id, num_envs=cfg.envs, reward=cfg.reward, target=cfg.target, blind=cfg.blind)
     # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
     env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
@@ -583,6 +585,10 @@ def main(argv=None):
     else:
         name = cfg.run_name or f"{cfg.env_id.replace('/', '_')}_{cfg.preset}_{time.strftime('%Y%m%d-%H%M%S')}"
         run_dir = Path(cfg.out_dir) / name
+    import taichi_quad as tq
+
+    if cfg.env_id in tq.envs.ENV_IDS:
+        tq.init(cfg.arch)  # the entry point owns ti.init (--arch cpu|gpu)
     trainer = Trainer(cfg)
     trainer.train(run_dir)
 
