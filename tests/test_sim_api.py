@@ -146,3 +146,15 @@ def test_outputs_have_documented_shapes():
         sim.step()
         fy.append(sim.contact_forces[..., 1].sum(1))
     assert np.allclose(np.mean(fy, 0), 13.63 * 10.0, rtol=0.02)
+
+
+def test_lidar_of_selected_envs_matches_full_scan():
+    rng = np.random.default_rng(4)
+    sim = tq.Simulator(3)
+    sim.random_courses(rng)
+    q = np.tile(sim.model.stance_q(*tq.config.DEFAULT_STANCE, x=5.0), (3, 1))
+    q[:, 0] += np.array([0.0, 20.0, 40.0])
+    sim.set_state(q)
+    full = sim.lidar()
+    part = sim.lidar(env_ids=[2, 0])
+    assert np.array_equal(part, full[[2, 0]])
