@@ -16,7 +16,7 @@ from .model import Model
 from .runtime import init
 from .terrain import (Box, CourseConfig, CoursePool, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
 
-from . import envs  # registers the Gymnasium ids  # noqa: E402
+from . import envs  # noqa: E402,F401  (importing registers the Gymnasium ids)
 from .envs import OBS_LAYOUT, OBS_NAMES, EnvConfig, QuadEnv, QuadVecEnv, RewardConfig  # noqa: E402
 
 __version__ = "0.1.0"

@@ -13,7 +13,7 @@ from typing import Dict
 
 import numpy as np
 
-from .config import N_LEGS, N_JOINTS, N_Q, ModelConfig
+from .config import N_LEGS, N_Q, ModelConfig
 
 # link indices used by contact-point tables
 SEG_UPPER = 0
@@ -176,5 +176,3 @@ class Model:
         q[1] = ground + height_above - fk["foot"][0, :, 1].min()
         return q
 
-
-assert N_Q == 3 + N_JOINTS

@@ -27,7 +27,7 @@ Shapes: every per-env array is ``(n_envs, ...)``.  Getters return NumPy copies; 
 arch's device, without a copy).
 """
 
-from typing import Optional, Sequence, Union
+from typing import Optional, Union
 
 import numpy as np
 import taichi as ti
@@ -539,6 +539,17 @@ class Simulator:
         return K, ti.Vector([c, s])
 
     @ti.func
+    def _leg_point(self, seg, dist, u1, u2):
+        """Offsets of the point ``dist`` metres down segment ``seg`` (0 upper, 1 lower) of a leg:
+        r1 from the hip and r2 from the knee (zero on the upper leg)."""
+        r2 = ti.Vector([0.0, 0.0])
+        r1 = dist * u1
+        if seg != SEG_UPPER:
+            r2 = dist * u2
+            r1 = self.l1 * u1 + r2
+        return r1, r2
+
+    @ti.func
     def _blocks(self, K):
         """Mass-matrix blocks: A (3x3 base), B (3x8 base-joint), D (2x8: leg k's 2x2 block in
         columns 2k, 2k+1)."""
@@ -555,11 +566,7 @@ class Simulator:
             for link in ti.static(range(2)):
                 m = ti.static(self.mu_ if link == 0 else self.ml)
                 I = ti.static(self.Iu if link == 0 else self.Il)
-                r2 = ti.Vector([0.0, 0.0])
-                r1 = 0.5 * self.l1 * u1
-                if ti.static(link == 1):
-                    r2 = 0.5 * self.l2 * u2
-                    r1 = self.l1 * u1 + r2
+                r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
                 r0 = rh + r1
                 c0 = _perp(r0)
                 c1 = _perp(r1)
@@ -650,13 +657,8 @@ class Simulator:
             # gravity and velocity-product (centripetal) forces at the two link centres
             for link in ti.static(range(2)):
                 m = ti.static(self.mu_ if link == 0 else self.ml)
-                r2 = ti.Vector([0.0, 0.0])
-                r1 = 0.5 * self.l1 * u1
-                avp = -w0 * w0 * rh - w1 * w1 * r1
-                if ti.static(link == 1):
-                    r2 = 0.5 * self.l2 * u2
-                    r1 = self.l1 * u1 + r2
-                    avp = -w0 * w0 * rh - w1 * w1 * (self.l1 * u1) - w2 * w2 * r2
+                r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
+                avp = -w0 * w0 * rh - w1 * w1 * (r1 - r2) - w2 * w2 * r2
                 r0 = rh + r1
                 Fi = -m * avp
                 Fg = m * gv
@@ -668,11 +670,7 @@ class Simulator:
             # contacts: knee, shin, foot
             for j in range(self.n_lp):
                 lp = self.leg_pts[j]
-                r2 = ti.Vector([0.0, 0.0])
-                r1 = lp[1] * u1
-                if int(lp[0]) != SEG_UPPER:
-                    r2 = lp[1] * u2
-                    r1 = self.l1 * u1 + r2
+                r1, r2 = self._leg_point(int(lp[0]), lp[1], u1, u2)
                 r0 = rh + r1
                 v = vX + w0 * _perp(r0) + qd[ja] * _perp(r1) + qd[ja + 1] * _perp(r2)
                 F, touching = self._contact(e, k * self.n_lp + j, X + r0, v, self.mu_leg, hbound)

@@ -20,7 +20,7 @@ with :meth:`TerrainBatch.stack`, and hand the batch to :meth:`Simulator.set_terr
 """
 
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 

@@ -203,7 +203,6 @@ def test_same_step_autoreset_final_obs_and_masks():
     for _ in range(3):
         obs, r, term, trunc, info = env.step(_stance_action(env))
         assert "final_obs" not in info
-    last_q = env.sim.get_state()[0].copy()
     obs, r, term, trunc, info = env.step(_stance_action(env))
     assert trunc.all()
     assert info["_final_obs"].all() and info["final_obs"].shape == (3, 44)

@@ -50,7 +50,7 @@ With gamma = 0.99 a policy prefers falling (-300) to living when its per-step re
 -300 (1 - gamma) = -3; the defaults keep untrained (random) behaviour above that
 (``tests/test_env.py`` checks it), the literal paper reward does not.
 """
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Dict, Optional
 
 import numpy as np
@@ -119,7 +119,6 @@ def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, t
     is the sum of the terms; on a fall every other term is zero and ``fall`` is the penalty
     (the paper's case split).
     """
-    n = vx.shape[0]
     alive = ~fell
     terms = {}
     if cfg.mode == "baseline":

@@ -27,7 +27,6 @@ with a random horizontal force U(-init_force, init_force) N on the body during t
 Post-physics order per step (legged_gym): termination, reward, reset of finished envs,
 observation.
 """
-import time
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
