@@ -1,12 +1,19 @@
-"""End-to-end PPO training throughput on TaichiQuad-v0 for both presets, side by side in one run.
+"""End-to-end PPO training throughput on TaichiQuad-v0 for both presets and for rsl_rl's PPO,
+side by side in one run.
 
-Runs each preset for a fixed number of iterations at --envs N and reports env samples/s
-overall, with collection (env stepping + policy inference) and update (SGD) times separately.
+Runs each for a fixed number of iterations at --envs N and reports env samples/s overall, with
+collection (env stepping + policy inference) and update (SGD) times separately; the first
+iteration (kernel compilation, warm-up) is dropped.  The rsl_rl entry is rsl-rl-lib's
+OnPolicyRunner on the same env (``bench/rsl_rl_adapter.py``) with our ``parallel`` preset's
+settings: [256, 256] tanh actor and critic, observation normalisation, 24 steps per env,
+5 epochs x 4 minibatches, adaptive lr.  It is skipped (with a message) if rsl-rl-lib is not
+installed: ``pip install rsl-rl-lib==5.5.1``.
 
     python bench/ppo_throughput.py [--envs 512] [--iterations 6] [--out bench/results/ppo_throughput.json]
 """
 import argparse
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -42,6 +49,26 @@ def main():
                                       samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
                                       sgd_steps_per_iteration=cfg.epochs * max(1, per_iter // (cfg.minibatch_size or per_iter // cfg.minibatches)))
         print(preset, res["presets"][preset], flush=True)
+    try:
+        import rsl_rl_adapter
+    except ImportError as e:
+        print(f"rsl_rl: skipped ({e}); pip install rsl-rl-lib==5.5.1", flush=True)
+    else:
+        import torch
+
+        import taichi_quad as tq
+        from importlib.metadata import version
+
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # as our Trainer
+        cfg = ppo.PPOConfig(envs=args.envs)
+        env = tq.QuadVecEnv(num_envs=args.envs, **ppo.quad_env_kwargs(cfg))
+        times = rsl_rl_adapter.run_iterations(env, cfg, args.iterations)[1:]
+        per_iter = cfg.steps_per_env * cfg.envs
+        c = float(np.mean([t[0] for t in times]))
+        u = float(np.mean([t[1] for t in times]))
+        res["presets"][f"rsl_rl {version('rsl-rl-lib')} (parallel settings)"] = dict(
+            samples_per_iteration=per_iter, collect_s=c, update_s=u, samples_per_s=per_iter / (c + u),
+            collect_samples_per_s=per_iter / c, sgd_steps_per_iteration=cfg.epochs * cfg.minibatches)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1))
     print("\n| preset | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")

@@ -18,7 +18,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "rl"))
-from ppo import ActorCritic, PPOConfig, RunningNorm, load_checkpoint  # noqa: E402
+from ppo import ActorCritic, PPOConfig, RunningNorm, load_checkpoint, quad_env_kwargs  # noqa: E402
 
 EVAL_SEED_BASE = 2**20
 
@@ -39,7 +39,7 @@ def load_policy(path):
 def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
     import taichi_quad as tq
 
-    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, reward=cfg.reward, target=cfg.target, blind=cfg.blind)
+    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, **quad_env_kwargs(cfg))
     obs, _ = env.reset(seed=seed)
     done = np.zeros(episodes, bool)
     res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps")}

@@ -61,6 +61,9 @@ class PPOConfig:
     reward: str = "drs"  # taichi_quad envs only
     target: str = "vx"  # taichi_quad envs only
     blind: bool = False  # taichi_quad envs only: LiDAR zeroed
+    reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
+    env_kw: str = ""  # taichi_quad only: EnvConfig overrides, e.g. "max_episode_steps=1000,init_force=50"
+    gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
     total_steps: int = 5_000_000
     seed: int = 0
     arch: str = "cpu"
@@ -110,6 +113,10 @@ class PPOConfig:
             raise ValueError("rollout_steps or train_batch must be >= 1")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ValueError("gamma in (0, 1], lam in [0, 1]")
+        if self.gains not in ("default", "paper"):
+            raise ValueError(f"gains: expected 'default' or 'paper', got {self.gains!r}")
+        if self.env_id.startswith("TaichiQuad"):
+            quad_env_kwargs(self)  # raises ValueError on a bad reward_kw / env_kw
 
     @property
     def steps_per_env(self) -> int:
@@ -293,6 +300,42 @@ class ActorCritic(nn.Module):
 # ======================================================================
 # Env construction
 # ======================================================================
+def parse_kv(text: str, allowed, what: str) -> dict:
+    """ "a=1,b=none,c=huber" -> {"a": 1.0, "b": None, "c": "huber"}; keys must be in ``allowed``."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        if "=" not in item:
+            raise ValueError(f"{what}: expected key=value, got {item!r}")
+        k, v = (t.strip() for t in item.split("=", 1))
+        if k not in allowed:
+            raise ValueError(f"{what}: unknown key {k!r}; known: {', '.join(sorted(allowed))}")
+        if v.lower() == "none":
+            out[k] = None
+        elif v.lower() in ("true", "false"):
+            out[k] = v.lower() == "true"
+        else:
+            try:
+                out[k] = int(v) if v.lstrip("+-").isdigit() else float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
+def quad_env_kwargs(cfg: PPOConfig) -> dict:
+    """The taichi_quad env's constructor kwargs for this config (used by training and evaluation)."""
+    from taichi_quad.config import ModelConfig
+    from taichi_quad.envs.rewards import RewardConfig, make_reward
+    from taichi_quad.envs.vector import EnvConfig
+
+    rkw = parse_kv(cfg.reward_kw, {f.name for f in fields(RewardConfig)} - {"mode"}, "reward_kw")
+    rkw.setdefault("target", cfg.target)
+    reward = make_reward(cfg.reward, **rkw)
+    ekw = parse_kv(cfg.env_kw, {"max_episode_steps", "start_x", "init_force", "pool_size", "obs_clip"}, "env_kw")
+    model = ModelConfig.paper() if cfg.gains == "paper" else ModelConfig()
+    config = EnvConfig(model=model, reward=reward, blind=cfg.blind, **ekw)
+    return dict(config=config)
+
+
 def make_env(cfg: PPOConfig, seed_offset: int = 0):
     import gymnasium as gym
 
@@ -302,7 +345,7 @@ def make_env(cfg: PPOConfig, seed_offset: int = 0):
         from taichi_quad.envs.vector import ensure_taichi
 
         ensure_taichi(cfg.arch)  # main() initialises Taichi; library callers may have already
-        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, reward=cfg.reward, target=cfg.target, blind=cfg.blind)
+        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, **quad_env_kwargs(cfg))
     # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
     env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
                        vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))

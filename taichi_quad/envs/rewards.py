@@ -73,7 +73,9 @@ class RewardConfig:
     c7: float = 0.0012  # acceleration coefficient, swing (table reading)
     p_fall: float = -300.0
     qdd: str = "step"  # "step" or "substep"
-    velocity_floor: Optional[float] = 0.0  # None = the paper's unclipped velocity term
+    velocity_shape: str = "huber"  # "quadratic" (paper) or "huber" (quadratic within huber_delta, then linear)
+    huber_delta: float = 0.5  # m/s, where the huber shape turns linear
+    velocity_floor: Optional[float] = None  # clip the velocity term below at this (None: no clip)
     torque_scale: float = 1.0  # x the torque penalty (paper: 1)
     acc_scale: float = 0.002  # x the acceleration penalty (paper: 1)
     success_bonus: float = 0.0  # added on the step that crosses the end line (paper: none)
@@ -83,6 +85,10 @@ class RewardConfig:
             raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
         if self.target not in TARGETS:
             raise ValueError(f"target: expected one of {TARGETS}, got {self.target!r}")
+        if self.velocity_shape not in ("quadratic", "huber"):
+            raise ValueError(f"velocity_shape: expected 'quadratic' or 'huber', got {self.velocity_shape!r}")
+        if not (np.isfinite(self.huber_delta) and self.huber_delta > 0):
+            raise ValueError(f"huber_delta: must be a finite number > 0, got {self.huber_delta!r}")
         if self.qdd not in ("step", "substep"):
             raise ValueError(f"qdd: expected 'step' or 'substep', got {self.qdd!r}")
         for name in ("c1", "c2", "c3", "c4", "c5", "c6", "c7", "torque_scale", "acc_scale"):
@@ -94,7 +100,8 @@ class RewardConfig:
 
     @classmethod
     def paper(cls, **kw) -> "RewardConfig":
-        """The paper's equations with no departure (unclipped velocity term, scales 1)."""
+        """The paper's equations with no departure (quadratic unclipped velocity term, scales 1)."""
+        kw.setdefault("velocity_shape", "quadratic")
         kw.setdefault("velocity_floor", None)
         kw.setdefault("torque_scale", 1.0)
         kw.setdefault("acc_scale", 1.0)
@@ -127,9 +134,17 @@ def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, t
         terms["torque"] = -0.00035 * 80.0 * np.sum(np.minimum(tau_abs / tau_max, 1.0), axis=1)
         p_fall = -100.0
     else:
-        err = (vx - cfg.v_target) ** 2
-        if cfg.target == "vxvy":
-            err = err + vy**2
+        ex = np.abs(vx - cfg.v_target)
+        if cfg.velocity_shape == "huber":
+            d = cfg.huber_delta
+            err = np.where(ex <= d, ex**2, d * (2 * ex - d))
+            if cfg.target == "vxvy":
+                ey = np.abs(vy)
+                err = err + np.where(ey <= d, ey**2, d * (2 * ey - d))
+        else:
+            err = ex**2
+            if cfg.target == "vxvy":
+                err = err + vy**2
         vel = cfg.c1 * (cfg.c2 - cfg.c3 * err)
         if cfg.velocity_floor is not None:
             vel = np.maximum(vel, cfg.velocity_floor)
