@@ -24,7 +24,8 @@ EVAL_SEED_BASE = 2**20
 
 
 def load_policy(path):
-    d = load_checkpoint(path)
+    """(PPOConfig, ActorCritic in eval mode, RunningNorm or None) from a checkpoint or an exported policy."""
+    d = load_checkpoint(path, policy_ok=True)
     cfg = PPOConfig(**{k: (tuple(v) if k == "hidden" else v) for k, v in d["config"].items()})
     model = ActorCritic(44, 8, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
     model.load_state_dict(d["model"])

@@ -45,6 +45,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+_T_PROCESS = time.time()  # wall-clock origin of this process (metrics' wall_s counts from here)
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -376,15 +377,32 @@ def save_checkpoint(path: Path, trainer: "Trainer"):
         optimizer=trainer.opt.state_dict(), obs_norm=trainer.norm.state_dict() if trainer.norm else None,
         kl_coeff=trainer.kl_coeff, lr=trainer.lr, iteration=trainer.iteration, global_step=trainer.global_step,
         rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
-        env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window,
+        env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window, wall_s=trainer.wall_s(),
     )
     tmp = path.with_suffix(".tmp")
     torch.save(d, tmp)
     os.replace(tmp, path)  # never a half-written checkpoint
 
 
-def load_checkpoint(path, cfg: Optional[PPOConfig] = None) -> dict:
-    """Load and check a checkpoint; clear errors for missing, corrupted or mismatched files."""
+def export_policy(checkpoint, out, **meta) -> Path:
+    """Write the inference part of a checkpoint (config, networks, observation normaliser: ~0.6 MB,
+    no optimiser or env state) to ``out``; ``meta`` (e.g. evaluation results) is stored with it.
+    :func:`load_checkpoint` with ``policy_ok=True`` (and so ``rl/evaluate.py``) reads it."""
+    d = load_checkpoint(checkpoint)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    p = dict(version=CKPT_VERSION, kind="policy", config=d["config"], model=d["model"], obs_norm=d["obs_norm"],
+             iteration=d["iteration"], global_step=d["global_step"], wall_s=d.get("wall_s"),
+             source=str(checkpoint), git_commit=git_commit(), meta=meta)
+    tmp = out.with_suffix(".tmp")
+    torch.save(p, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def load_checkpoint(path, cfg: Optional[PPOConfig] = None, policy_ok: bool = False) -> dict:
+    """Load and check a checkpoint (or, with ``policy_ok``, an exported policy); clear errors
+    for missing, corrupted or mismatched files."""
     path = Path(path)
     if not path.is_file():
         raise SystemExit(f"error: checkpoint {path} does not exist")
@@ -394,6 +412,9 @@ def load_checkpoint(path, cfg: Optional[PPOConfig] = None) -> dict:
         raise SystemExit(f"error: checkpoint {path} is not a readable checkpoint ({type(exc).__name__}: {exc})")
     if not isinstance(d, dict) or d.get("version") != CKPT_VERSION or "model" not in d:
         raise SystemExit(f"error: {path} is not a taichi_quad PPO checkpoint (version {CKPT_VERSION})")
+    if d.get("kind") == "policy" and not policy_ok:
+        raise SystemExit(f"error: {path} is an exported policy (networks only); training needs a full checkpoint "
+                         "from runs/<name>/checkpoints/")
     if cfg is not None:
         diff = {k: (d["config"].get(k), v) for k, v in dataclasses.asdict(cfg).items()
                 if k not in RESUMABLE_CHANGES and _norm(d["config"].get(k)) != _norm(v)}
@@ -430,6 +451,7 @@ class Trainer:
         self.kl_coeff = cfg.kl_coeff
         self.iteration = 0
         self.global_step = 0
+        self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
         self.ep_window = dict(returns=[], lengths=[], success=[], fell=[])
         self.obs, _ = self.env.reset(seed=cfg.seed)
         if self.resumed is not None:
@@ -442,6 +464,7 @@ class Trainer:
             self.norm.load_state_dict(d["obs_norm"])
         self.kl_coeff, self.lr = d["kl_coeff"], d["lr"]
         self.iteration, self.global_step = d["iteration"], d["global_step"]
+        self.wall_offset = d.get("wall_s", 0.0)
         torch.set_rng_state(d["rng"]["torch"])
         np.random.set_state(d["rng"]["numpy"])
         random.setstate(d["rng"]["python"])
@@ -449,6 +472,11 @@ class Trainer:
             self.env.set_state_dict(d["env_state"])
             self.obs = d["obs"]
         self.ep_window = d["episode_stats"]
+
+    def wall_s(self) -> float:
+        """Wall-clock seconds of training so far: from this process's start (imports, Taichi
+        compilation included) plus those of the runs it resumes."""
+        return self.wall_offset + time.time() - _T_PROCESS
 
     # ------------------------------------------------------------------
     def _norm_obs(self, obs):
@@ -589,7 +617,7 @@ class Trainer:
                 t2 = time.perf_counter()
                 self.iteration += 1
                 w = self.ep_window
-                m = dict(iteration=self.iteration, global_step=self.global_step,
+                m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
                          reward_per_step=float(buf["rew"].mean()), lr=self.lr, kl_coeff=self.kl_coeff,
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,

@@ -163,6 +163,7 @@ class Simulator:
         self.qdd_sq_mean = ti.field(float, shape=(N, N_JOINTS))
         self.contact_force = ti.Vector.field(2, float, shape=(N, self.n_cp))
         self.foot_contact = ti.field(ti.i32, shape=(N, N_LEGS))
+        self.foot_contact_frac = ti.field(float, shape=(N, N_LEGS))  # fraction of the last call's substeps in contact
         self.body_contact = ti.field(ti.i32, shape=N)
         self.blowup = ti.field(ti.i32, shape=N)
         self.lidar_out = ti.field(float, shape=(N, self.n_rays))
@@ -272,15 +273,17 @@ class Simulator:
     def read_outputs(self) -> dict:
         """All per-env results of the last call in one launch (NumPy arrays): ``q``, ``qd``
         (n, 11), ``foot_contacts`` (n, 4) bool, ``body_contacts`` (n,) bool, ``blowup`` (n,) bool,
-        ``mean_abs_torques``, ``joint_accelerations``, ``joint_acceleration_sq`` (n, 8)."""
+        ``mean_abs_torques``, ``joint_accelerations``, ``joint_acceleration_sq`` (n, 8),
+        ``foot_contact_fraction`` (n, 4): the fraction of the call's substeps each lower leg touched."""
         n = self.n_envs
         f = self.np_float
         out = dict(q=np.empty((n, N_Q), f), qd=np.empty((n, N_Q), f), foot_contacts=np.empty((n, N_LEGS), np.int32),
                    body_contacts=np.empty(n, np.int32), blowup=np.empty(n, np.int32),
                    mean_abs_torques=np.empty((n, N_JOINTS), f), joint_accelerations=np.empty((n, N_JOINTS), f),
-                   joint_acceleration_sq=np.empty((n, N_JOINTS), f))
+                   joint_acceleration_sq=np.empty((n, N_JOINTS), f), foot_contact_fraction=np.empty((n, N_LEGS), f))
         self._read_outputs(out["q"], out["qd"], out["foot_contacts"], out["body_contacts"], out["blowup"],
-                           out["mean_abs_torques"], out["joint_accelerations"], out["joint_acceleration_sq"])
+                           out["mean_abs_torques"], out["joint_accelerations"], out["joint_acceleration_sq"],
+                           out["foot_contact_fraction"])
         for k in ("foot_contacts", "body_contacts", "blowup"):
             out[k] = out[k].astype(bool)
         return out
@@ -475,6 +478,7 @@ class Simulator:
                 self.qdd_sq_mean[e, j] = 0.0
             for k in range(N_LEGS):
                 self.foot_contact[e, k] = 0
+                self.foot_contact_frac[e, k] = 0.0
             self.body_contact[e] = 0
             self.blowup[e] = 0
 
@@ -490,7 +494,7 @@ class Simulator:
     @ti.kernel
     def _read_outputs(self, q: ti.types.ndarray(), qd: ti.types.ndarray(), feet: ti.types.ndarray(),
                       body: ti.types.ndarray(), blow: ti.types.ndarray(), tau: ti.types.ndarray(),
-                      qdd: ti.types.ndarray(), qdd_sq: ti.types.ndarray()):
+                      qdd: ti.types.ndarray(), qdd_sq: ti.types.ndarray(), feet_frac: ti.types.ndarray()):
         ti.loop_config(serialize=True)
         for e in range(self.n_envs):
             for i in range(N_Q):
@@ -498,6 +502,7 @@ class Simulator:
                 qd[e, i] = self.qd[e, i]
             for k in range(N_LEGS):
                 feet[e, k] = self.foot_contact[e, k]
+                feet_frac[e, k] = self.foot_contact_frac[e, k]
             for j in range(N_JOINTS):
                 tau[e, j] = self.tau_abs_mean[e, j]
                 qdd[e, j] = self.qdd_mean[e, j]
@@ -841,6 +846,7 @@ class Simulator:
                 tau_abs = ti.Vector.zero(float, N_JOINTS)
                 qdd_sq = ti.Vector.zero(float, N_JOINTS)
                 feet = ti.Vector.zero(ti.i32, N_LEGS)
+                feet_sum = ti.Vector.zero(float, N_LEGS)
                 body = 0
                 bad = 0
                 for _t in range(n_ticks):
@@ -862,6 +868,7 @@ class Simulator:
                             B = B1
                             D = D1
                             feet = f
+                            feet_sum += ti.cast(f, float)
                             body = body | b
                         for i in ti.static(range(N_Q)):
                             # NaN fails every comparison, so this also catches NaN
@@ -886,6 +893,7 @@ class Simulator:
                     self.qdd_sq_mean[e, j] = qdd_sq[j] / ns
                 for k in ti.static(range(N_LEGS)):
                     self.foot_contact[e, k] = feet[k]
+                    self.foot_contact_frac[e, k] = feet_sum[k] / ns
                 self.body_contact[e] = body
         return n_bad
 

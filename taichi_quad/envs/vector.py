@@ -221,6 +221,7 @@ class QuadVecEnv(VectorEnv):
             self.sim.set_body_force(np.zeros((len(pushed), 3)), env_ids=pushed)
             self._push[:] = False
         out = self.sim.read_outputs()
+        self.last_outputs = out  # the simulator's outputs of this step, before any autoreset (for analysis)
         self._q, self._qd = out["q"].astype(np.float64), out["qd"].astype(np.float64)
         self._feet = out["foot_contacts"]
         self._t += 1

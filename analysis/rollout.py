@@ -1,0 +1,176 @@
+"""Collect one episode of a policy on a course and save it as ``.npz`` (plots read these files,
+so collecting and plotting are separate and rollouts are reused).
+
+    python analysis/rollout.py [--policy policies/drs.pt|random|stand] [--seed 0] [--flat]
+                               [--out figures/rollouts/drs_seed0.npz]
+
+``--policy``: an exported policy (``policies/*.pt``) or a training checkpoint
+(``runs/<name>/checkpoints/*.pt``), or a built-in ``random`` / ``stand`` controller.  The
+course is the first one from ``--seed`` upwards that holds at least one gap and one stump
+(``--any-course`` to take the first course as it comes).
+
+Arrays in the file (T = policy steps, 25 Hz; index 0 is the reset state):
+``t`` (T+1,) s; ``q``, ``qd`` (T+1, 11); ``action`` (T, 8) in [-1, 1]; ``target`` (T, 8) the joint
+position commands, rad; ``foot_contact`` (T+1, 4) bool; ``torque`` (T, 8) mean |tau| over the
+step, Nm; ``contact_frac`` (T, 4) the fraction of each step's 1 ms substeps that each lower leg
+touched the ground; ``joint_acc`` (T, 8) change of joint speed over the step / 40 ms, rad/s^2; ``lidar``
+(T+1, 20) distance / range; ``reward`` (T,) and ``reward_<term>`` (T,); terrain fields
+``terrain_heights``, ``terrain_x0``, ``terrain_dx``, ``terrain_boxes``, ``terrain_gaps``,
+``terrain_end_x``; scalars ``outcome`` ("success", "fell", "time limit"), ``policy``, ``seed``,
+``rough``.
+"""
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT, ROOT / "rl"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+SHIPPED = ROOT / "policies" / "drs.pt"
+BUILTIN = ("random", "stand")
+LEG_NAMES = ("front near", "front far", "rear near", "rear far")
+
+
+class Controller:
+    """act(obs (n, 44)) -> actions (n, 8) in [-1, 1]; ``env_kwargs`` for the env it was trained on."""
+
+    def __init__(self, spec: str, seed: int = 0):
+        self.spec = str(spec)
+        self.rng = np.random.default_rng(seed)
+        self.model = self.norm = None
+        self.env_kwargs = {}
+        if self.spec not in BUILTIN:
+            from evaluate import load_policy
+            from ppo import quad_env_kwargs
+
+            cfg, self.model, self.norm = load_policy(self.spec)
+            self.env_kwargs = quad_env_kwargs(cfg)
+        self.stance_action = None
+
+    def act(self, obs):
+        import torch
+
+        n = obs.shape[0]
+        if self.spec == "random":
+            return self.rng.uniform(-1, 1, (n, 8)).astype(np.float32)
+        if self.spec == "stand":
+            return np.tile(self.stance_action, (n, 1)).astype(np.float32)
+        o = self.norm(obs) if self.norm is not None else obs
+        with torch.no_grad():
+            a, *_ = self.model.act(torch.as_tensor(o, dtype=torch.float32), deterministic=True)
+        return np.clip(a.numpy(), -1, 1)
+
+
+def has_gap_and_stump(terrain) -> bool:
+    return len(terrain.gaps) > 0 and len(terrain.boxes) > 0
+
+
+def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = False, max_steps: int = 0) -> dict:
+    """Run one deterministic episode; returns the arrays described in the module docstring."""
+    import taichi_quad as tq
+    from taichi_quad.envs.vector import ensure_taichi
+
+    ensure_taichi()
+    ctl = Controller(policy if policy is not None else SHIPPED, seed)
+    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **ctl.env_kwargs)
+    s = seed
+    obs, _ = env.reset(seed=s)
+    while not any_course and not has_gap_and_stump(env._terrain[0]):
+        s += 1
+        if s > seed + 1000:
+            raise RuntimeError("no course with both a gap and a stump in 1000 seeds; use any_course=True")
+        obs, _ = env.reset(seed=s)
+    ctl.stance_action = 2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1
+    terrain = env._terrain[0]
+    T = max_steps or env.config.max_episode_steps
+    rec = {k: [] for k in ("q", "qd", "foot_contact", "lidar")}
+    step_rec = {k: [] for k in ("action", "target", "torque", "joint_acc", "contact_frac", "reward")}
+    terms = {}
+
+    def snap():
+        rec["q"].append(env._q[0].copy())
+        rec["qd"].append(env._qd[0].copy())
+        rec["foot_contact"].append(env._feet[0].copy())
+        rec["lidar"].append(env._last_lidar[0].copy())
+
+    snap()
+    outcome = "time limit"
+    for _ in range(T):
+        a = ctl.act(obs)
+        obs, r, term, trunc, info = env.step(a)
+        out = env.last_outputs
+        step_rec["action"].append(a[0])
+        step_rec["target"].append(env.joint_lo + 0.5 * (a[0] + 1.0) * (env.joint_hi - env.joint_lo))
+        step_rec["torque"].append(out["mean_abs_torques"][0].astype(np.float64))
+        step_rec["joint_acc"].append(out["joint_accelerations"][0].astype(np.float64))
+        step_rec["contact_frac"].append(out["foot_contact_fraction"][0].astype(np.float64))
+        step_rec["reward"].append(r[0])
+        for k, v in info.items():
+            if k.startswith("reward_"):
+                terms.setdefault(k, []).append(float(v[0]))
+        snap()
+        if term[0] or trunc[0]:
+            outcome = "fell" if info["fell"][0] else "success" if info["success"][0] else \
+                "blow-up" if info["blowup"][0] else "time limit"
+            break
+    dt = env.sim.config.step_dt
+    res = {k: np.array(v) for k, v in {**rec, **step_rec}.items()}
+    res.update({k: np.array(v) for k, v in terms.items()})
+    res["t"] = np.arange(len(rec["q"])) * dt
+    res.update(terrain_heights=terrain.heights, terrain_x0=terrain.x0, terrain_dx=terrain.dx,
+               terrain_boxes=terrain.boxes, terrain_gaps=terrain.gaps, terrain_end_x=terrain.end_x,
+               outcome=outcome, policy=str(ctl.spec), seed=s, rough=rough, step_dt=dt)
+    env.close()
+    return res
+
+
+def save(res: dict, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **res)
+    return path
+
+
+def load(path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        d = {k: z[k] for k in z.files}
+    for k in ("outcome", "policy"):
+        d[k] = str(d[k])
+    for k in ("terrain_x0", "terrain_dx", "terrain_end_x", "step_dt"):
+        d[k] = float(d[k])
+    d["seed"], d["rough"] = int(d["seed"]), bool(d["rough"])
+    return d
+
+
+def terrain_of(d: dict):
+    from taichi_quad.terrain import Terrain
+
+    return Terrain(heights=d["terrain_heights"], x0=d["terrain_x0"], dx=d["terrain_dx"], boxes=d["terrain_boxes"],
+                   gaps=d["terrain_gaps"], end_x=d["terrain_end_x"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", default=str(SHIPPED))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--flat", action="store_true")
+    ap.add_argument("--any-course", action="store_true")
+    ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: the episode's limit)")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--out", default="")
+    args = ap.parse_args(argv)
+    import taichi_quad as tq
+
+    tq.init(args.arch)
+    res = collect(args.policy, args.seed, not args.flat, args.any_course, args.steps)
+    out = args.out or f"figures/rollouts/{Path(args.policy).stem}_seed{res['seed']}.npz"
+    save(res, out)
+    print(f"{res['outcome']} after {len(res['action'])} steps, x = {res['q'][-1, 0]:.1f} m; wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
