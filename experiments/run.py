@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-STEPS = 4_000_000
+STEPS = 6_000_000
 
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
@@ -43,9 +43,10 @@ EXPERIMENTS = {
     "blind_drs": ("DRS, blind (LiDAR zeroed)", "--reward drs --blind true", None, None),
     "exp5_paper_preset": ("5 with the paper's PPO preset", "--preset paper --reward drs --total-steps 300000", (91, 7),
                           (92, 5)),
-    "paper_reward": ("5 with the literal reward (quadratic, acc x1)", "--reward drs --reward-kw velocity_shape=quadratic,acc_scale=1",
+    "paper_reward": ("5 with the literal reward (quadratic, acc x1)", "--reward drs --reward-kw velocity_shape=quadratic,acc_scale=1 --total-steps 2000000",
                      (91, 7), (92, 5)),
-    "paper_gains": ("5 with the paper's gains (Kp 100, Kd 2/1)", "--reward drs --gains paper", (91, 7), (92, 5)),
+    "paper_gains": ("5 with the paper's gains (Kp 100, Kd 2/1)", "--reward drs --gains paper --total-steps 2000000", (91, 7),
+                    (92, 5)),
 }
 
 CSV_KEYS = ["iteration", "global_step", "wall_s", "episode_return", "episode_length", "success_rate", "fall_rate",

@@ -21,7 +21,8 @@ Presets:
   with 20 workers is the N = 20 case), so an iteration always holds >= 4000 samples.
 * ``parallel``: legged_gym / rsl_rl style for many envs: 24 steps per env, 4 minibatches,
   5 epochs, clip 0.2, lr 1e-3 adapted after every minibatch toward KL 0.01, a free
-  (state-independent) log-std, advantages normalised, grad-norm clip 1.
+  (state-independent) log-std starting at -1 (std 0.37), entropy coefficient 0.001,
+  advantages normalised, grad-norm clip 1.
 
 Both: observation normalisation with running statistics (saved in checkpoints), GAE as a pure
 function of rewards, values, terminations and truncations, and truncated episodes bootstrapped
@@ -76,7 +77,7 @@ class PPOConfig:
     # model
     hidden: Tuple[int, ...] = (256, 256)
     state_dependent_std: bool = False
-    init_log_std: float = 0.0
+    init_log_std: float = -1.0  # initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)
     # optimisation
     lr: float = 1e-3
     lr_schedule: str = "adaptive"  # "fixed" or "adaptive" (rsl_rl: toward desired_kl per minibatch)
@@ -86,7 +87,7 @@ class PPOConfig:
     minibatch_size: int = 0
     clip: float = 0.2
     vf_coef: float = 1.0
-    ent_coef: float = 0.005
+    ent_coef: float = 0.001
     kl_coeff: float = 0.0  # KL penalty coefficient (RLlib); 0 = off
     kl_target: float = 0.01
     vf_clip: float = 0.0  # > 0: clamp the squared value error at this (RLlib vf_clip_param)
@@ -127,7 +128,7 @@ class PPOConfig:
 PRESETS = {
     "parallel": dict(),
     "paper": dict(
-        train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, lr=5e-5,
+        train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
         lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
         kl_target=0.01, vf_clip=10.0, max_grad_norm=0.0, norm_adv=False,
     ),

@@ -140,6 +140,35 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
     other = _quad_cfg(tmp_path, "a", 128, lr=0.1234)
     with pytest.raises(SystemExit, match="different config.*lr"):
         ppo.load_checkpoint(ck, other)
+    # an exported policy loads for inference, is small, and is refused for training
+    pol = ppo.export_policy(ck, tmp_path / "pol.pt", note="x")
+    d = ppo.load_checkpoint(pol, policy_ok=True)
+    assert d["kind"] == "policy" and d["meta"] == {"note": "x"} and "optimizer" not in d
+    assert pol.stat().st_size < ck.stat().st_size / 3
+    full = ppo.load_checkpoint(ck)
+    assert all(torch.equal(full["model"][k], d["model"][k]) for k in full["model"])
+    with pytest.raises(SystemExit, match="exported policy"):
+        ppo.load_checkpoint(pol)
+
+
+def test_reward_and_env_overrides_reach_the_env():
+    cfg = ppo.PPOConfig(reward="static", target="vxvy", reward_kw="v_target=2,velocity_shape=quadratic,velocity_floor=none",
+                        env_kw="max_episode_steps=100,init_force=0", gains="paper")
+    cfg.validate()
+    ec = ppo.quad_env_kwargs(cfg)["config"]
+    r = ec.reward
+    assert (r.mode, r.target, r.v_target, r.velocity_shape, r.velocity_floor) == ("static", "vxvy", 2.0, "quadratic", None)
+    assert ec.max_episode_steps == 100 and ec.init_force == 0.0 and ec.model.kp == tq_paper_kp()
+    for bad in (dict(reward_kw="nope=1"), dict(reward_kw="v_target"), dict(env_kw="reward=1"), dict(gains="soft"),
+                dict(reward_kw="velocity_shape=cubic")):
+        with pytest.raises(ValueError):
+            ppo.PPOConfig(**bad).validate()
+
+
+def tq_paper_kp():
+    import taichi_quad as tq
+
+    return tq.ModelConfig.paper().kp
 
 
 def test_cli_smoke_run_writes_logs_checkpoints_and_evaluates(tmp_path):

@@ -1,0 +1,111 @@
+"""Analysis scripts: gait naming on synthetic footfall patterns, and each script headless with a
+built-in policy and a short horizon writing images of the expected size."""
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "analysis"))
+import plot_gaits as pg  # noqa: E402
+import plot_training as pt  # noqa: E402
+
+DT = 0.04
+
+
+def pattern(phases, duty=0.3, period=0.6, T=300):
+    """Foot contacts (T, 4): leg k in stance for ``duty`` of each stride, starting at phases[k]."""
+    t = np.arange(T) * DT
+    ph = (t[:, None] / period - np.asarray(phases)[None, :]) % 1.0
+    return ph < duty
+
+
+@pytest.mark.parametrize("phases,name", [
+    ((0, 0, 0.5, 0.5), "bound"),
+    ((0, 0, 0, 0), "pronk"),
+    ((0, 0.5, 0.5, 0.0), "trot"),
+    ((0, 0.5, 0.0, 0.5), "pace"),
+    ((0, 0.2, 0.5, 0.7), "transverse gallop"),
+    ((0, 0.2, 0.7, 0.5), "rotary gallop"),
+])
+def test_gait_names_from_phases(phases, name):
+    st = pg.gait_stats(pattern(phases), DT)
+    assert st["period"] == pytest.approx(0.6, abs=DT)
+    assert np.allclose(st["duty"], 0.3, atol=0.05)
+    assert pg.classify_gait(st) == name
+
+
+def test_gait_stats_without_strides():
+    st = pg.gait_stats(np.zeros((100, 4), bool), DT)
+    assert np.isnan(st["period"]) and pg.classify_gait(st) == "no periodic gait"
+
+
+def test_stance_intervals():
+    t = np.arange(6) * 0.5
+    assert pg.stance_intervals([0, 1, 1, 0, 1, 1], t) == [(0.5, 1.5), (2.0, 3.0)]
+
+
+def _png_size(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return im.size
+
+
+def test_plot_gaits_headless(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_gaits.py"), "--policy", "random", "--compare",
+                        "stand", "--steps", "60", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600,
+                       env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    expected = {"gait.png": (1650, 825), "joints.png": (1800, 2100), "velocity.png": (1650, 900),
+                "torque_acc.png": (1800, 1050)}
+    for name, size in expected.items():
+        assert _png_size(tmp_path / name) == size, name
+        assert (tmp_path / name).stat().st_size > 20_000
+    rolls = sorted((tmp_path / "rollouts").glob("*.npz"))
+    assert [p.name.split("_seed")[0] for p in rolls] == ["random", "stand"]
+    # the rollouts are reused: plotting a saved one needs no simulation
+    d = pg.ro.load(rolls[0])
+    assert d["action"].shape[1] == 8 and len(d["q"]) == len(d["action"]) + 1 <= 61
+    assert np.all(np.isfinite(d["q"])) and d["contact_frac"].min() >= 0 and d["contact_frac"].max() <= 1
+    out2 = tmp_path / "again"
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_gaits.py"), "--rollout", str(rolls[0]),
+                        "--compare-rollout", str(rolls[1]), "--out", str(out2)], capture_output=True, text=True,
+                       timeout=300, env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Starting on arch" not in r.stdout + r.stderr  # Taichi was never initialised
+    assert _png_size(out2 / "gait.png") == (1650, 825)
+
+
+def test_plot_training_overlays_runs(tmp_path):
+    for name, slope in (("a", 1.0), ("b", 2.0)):
+        (tmp_path / name).mkdir()
+        with open(tmp_path / name / "train.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["iteration", "global_step", "wall_s", "episode_return", "entropy", "success_rate", "fall_rate"])
+            for i in range(30):
+                w.writerow([i + 1, 12288 * (i + 1), 2.0 * i, slope * i - 50 + (i % 3), 11 - 0.1 * i, i / 30, 1 - i / 30])
+    out = tmp_path / "training.png"
+    pt.main([str(tmp_path / "a"), str(tmp_path / "b" / "train.csv"), "--out", str(out), "--x", "wall"])
+    assert _png_size(out) == (1950, 1200) and out.stat().st_size > 30_000
+    m, lo, hi = pt.smooth(np.array([1.0, 3.0, np.nan, 5.0]), 2)
+    assert np.allclose(m, [1, 2, 3, 5]) and np.allclose(lo, [1, 1, 3, 5]) and np.allclose(hi, [1, 3, 3, 5])
+    with pytest.raises(SystemExit):
+        pt.load_log(tmp_path / "missing")
+
+
+def test_video_headless(tmp_path):
+    mp4, gif = tmp_path / "p.mp4", tmp_path / "p.gif"
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "video.py"), "--policy", "random", "--steps", "10",
+                        "--mp4", str(mp4), "--gif", str(gif)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(str(gif))
+    assert len(frames) >= 5 and frames[0].shape[:2] == (200, 300)
+    assert mp4.stat().st_size > 5_000
