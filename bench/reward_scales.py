@@ -105,7 +105,7 @@ def main():
               f"{r['joint_acc[step]']['mean']:.2f} (p1 {r['joint_acc[step]']['p1']:.1f}) | "
               f"{r['joint_acc[substep]']['mean']:.1f} (p1 {r['joint_acc[substep]']['p1']:.0f}) | {r['falls_per_1000_steps']:.1f} |")
     print("\nTotal reward per alive step; living beats falling at gamma 0.99 only above -300 (1 - 0.99) = -3:")
-    print("| behaviour | literal paper (drs) | our default (drs: velocity floor 0, acc_scale 0.002, qdd = step) |")
+    print("| behaviour | literal paper (drs) | our default (drs: huber velocity term, delta 0.5 m/s; acc_scale 0.002; qdd = step) |")
     print("|---|---:|---:|")
     for r in rows:
         print(f"| {r['behaviour']} | {r['literal_total']['mean']:.2f} | {r['default_total']['mean']:.2f} |")

@@ -69,7 +69,7 @@ def _terms(cfg, **kw):
 
 
 def test_drs_terms_hand_computed_and_coefficients_switch_with_contact():
-    cfg = RewardConfig(mode="drs", velocity_floor=None, torque_scale=1.0, acc_scale=1.0)
+    cfg = RewardConfig.paper(mode="drs")
     t = _terms(cfg)
     assert t["velocity"][0] == pytest.approx(1.0) and t["velocity"][1] == pytest.approx(1 - 0.5 * 9)
     # env 0: legs 0,1 in contact (4 joints with the text's small coefficients), legs 2,3 swing
@@ -77,10 +77,10 @@ def test_drs_terms_hand_computed_and_coefficients_switch_with_contact():
     assert t["joint_acc"][0] == pytest.approx(-(4 * 0.0012 * 100 + 4 * 0.0024 * 100))
     # env 1: all swing
     assert t["torque"][1] == pytest.approx(-8 * 0.00096 * 10)
-    table = _terms(RewardConfig(mode="drs-table", velocity_floor=None, torque_scale=1.0, acc_scale=1.0))
+    table = _terms(RewardConfig.paper(mode="drs-table"))
     assert table["torque"][0] == pytest.approx(-(4 * 0.00096 * 10 + 4 * 0.00024 * 10))
     assert table["torque"][1] == pytest.approx(-8 * 0.00024 * 10)  # swing uses c5 in the table
-    static = _terms(RewardConfig(mode="static", velocity_floor=None, torque_scale=1.0, acc_scale=1.0))
+    static = _terms(RewardConfig.paper(mode="static"))
     assert static["torque"][0] == pytest.approx(static["torque"][1]) == pytest.approx(-8 * 0.0006 * 10)
     # the text reading penalises swing more than contact, the table reading the reverse
     c1 = _terms(cfg, contacts=np.ones((2, 4), bool))["torque"][0]
@@ -89,10 +89,26 @@ def test_drs_terms_hand_computed_and_coefficients_switch_with_contact():
 
 
 def test_velocity_target_floor_scales_and_fall():
-    t = _terms(RewardConfig(mode="drs", target="vxvy", velocity_floor=None))
+    t = _terms(RewardConfig(mode="drs", target="vxvy", velocity_shape="quadratic"))
     assert t["velocity"][1] == pytest.approx(1 - 0.5 * (9 + 0.25))
-    t = _terms(RewardConfig(mode="drs", velocity_floor=0.0))
+    t = _terms(RewardConfig(mode="drs", velocity_floor=0.0, velocity_shape="quadratic"))
     assert t["velocity"][1] == 0.0
+    # huber (default, delta 0.5): quadratic within 0.5 m/s of the target, then linear with the
+    # same slope (1 - 0.5 * 0.5 * (2 * 3 - 0.5) at 3 m/s below the target), vy likewise
+    t = _terms(RewardConfig(mode="drs"), vx=np.array([3.8, 1.0]))
+    assert t["velocity"][0] == pytest.approx(1 - 0.5 * 0.04) and t["velocity"][1] == pytest.approx(1 - 0.25 * 5.5)
+    t = _terms(RewardConfig(mode="drs", target="vxvy", huber_delta=1.0), vx=np.array([4.0, 4.0]),
+               vy=np.array([0.5, 3.0]))
+    assert t["velocity"][0] == pytest.approx(1 - 0.5 * 0.25) and t["velocity"][1] == pytest.approx(1 - 0.5 * 5.0)
+    v = np.linspace(-2, 10, 121)  # continuous and monotone on each side of the target
+    hv = _terms(RewardConfig(mode="drs"), vx=v, vy=np.zeros_like(v), dx=v * 0.04, pitch=np.zeros_like(v),
+                pitch_prev=np.zeros_like(v), tau_abs=np.zeros((121, 8)), qdd_sq=np.zeros((121, 8)),
+                contacts=np.zeros((121, 4), bool), fell=np.zeros(121, bool), success=np.zeros(121, bool))["velocity"]
+    assert np.all(np.diff(hv[v <= 4]) > 0) and np.all(np.diff(hv[v >= 4]) < 0) and np.max(np.abs(np.diff(hv))) < 0.06
+    with pytest.raises(ValueError, match="velocity_shape"):
+        RewardConfig(velocity_shape="cubic")
+    with pytest.raises(ValueError, match="huber_delta"):
+        RewardConfig(huber_delta=0.0)
     t = _terms(RewardConfig(mode="drs", acc_scale=0.5, torque_scale=1.0, velocity_floor=None))
     assert t["joint_acc"][1] == pytest.approx(-0.5 * 8 * 0.0024 * 100)
     fell = _terms(RewardConfig(), fell=np.array([True, False]))
