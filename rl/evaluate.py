@@ -67,6 +67,9 @@ def main(argv=None):
     ap.add_argument("checkpoint")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE,
+                    help="course seeds: rough seed-base, flat seed-base + 1 (default 2**20, the test set; pick another "
+                         "base, e.g. 2**20 + 1000, to select checkpoints without touching the test courses)")
     ap.add_argument("--out", default="")
     args = ap.parse_args(argv)
     if args.episodes < 1:
@@ -75,9 +78,9 @@ def main(argv=None):
 
     tq.init(args.arch)
     cfg, model, norm = load_policy(args.checkpoint)
-    out = dict(checkpoint=str(args.checkpoint))
+    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base)
     for k, rough in enumerate((True, False)):
-        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, EVAL_SEED_BASE + k)
+        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k)
     print(json.dumps(out, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))
