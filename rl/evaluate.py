@@ -3,8 +3,10 @@ obstacles), deterministic policy (the Gaussian's mean), batched, on seeds traini
 
     python rl/evaluate.py runs/<name>/checkpoints/last.pt [--episodes 100] [--out eval.json]
 
-Prints and writes JSON: success rate, fall rate, mean speed (m/s, over each episode) and mean
-progress (m) per terrain.  Training seeds its envs with --seed (default 0); evaluation uses
+Prints and writes JSON: success rate, fall rate, mean speed (m/s, over each episode), mean
+progress (m) per terrain, and where the failures happened ("fell at gap", "stuck at stump",
+...: the first obstacle whose far edge + 4 m lies beyond where the episode ended; "stuck" =
+out of time without falling; "course" = not near an obstacle).  Training seeds its envs with --seed (default 0); evaluation uses
 the seeds 2**20 + k, disjoint from any training seed below 2**20.
 """
 import argparse
@@ -37,13 +39,25 @@ def load_policy(path):
     return cfg, model, norm
 
 
+def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
+    """Which obstacle a failed episode ended at: the first gap or stump whose far edge + margin
+    is beyond the body's final x ("course" if none, e.g. out of time on plain ground)."""
+    obstacles = sorted([("gap", g[1]) for g in terrain.gaps] + [("stump", b[1]) for b in terrain.boxes],
+                       key=lambda o: o[1])
+    for kind, x1 in obstacles:
+        if x1 + margin > x_end:
+            return kind
+    return "course"
+
+
 def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
     import taichi_quad as tq
 
     env = tq.QuadVecEnv(num_envs=episodes, rough=rough, **quad_env_kwargs(cfg))
     obs, _ = env.reset(seed=seed)
+    terrains = [env._terrain[i] for i in range(episodes)]  # before any autoreset replaces them
     done = np.zeros(episodes, bool)
-    res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps")}
+    res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
     while not done.all():
         o = norm(obs) if norm is not None else obs
         with torch.no_grad():
@@ -56,10 +70,14 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
             res["fell"][ended] = fi["fell"][ended]
             res["progress"][ended] = fi["progress"][ended]
             res["steps"][ended] = fi["episode_length"][ended]
+            res["x"][ended] = fi["x"][ended]
             done |= ended
     speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
+    failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
+    for i in np.nonzero(res["success"] == 0)[0]:
+        failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
     return dict(episodes=episodes, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
-                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()))
+                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
 
 
 def main(argv=None):
