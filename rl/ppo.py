@@ -66,7 +66,7 @@ class PPOConfig:
     reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
     env_kw: str = ""  # taichi_quad only: EnvConfig overrides, e.g. "max_episode_steps=1000,init_force=50"
     gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
-    total_steps: int = 5_000_000
+    total_steps: int = 10_000_000  # 11.5 min on the 2-core dev box; see README "Results"
     seed: int = 0
     arch: str = "cpu"
     # rollout
