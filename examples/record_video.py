@@ -3,8 +3,8 @@
     python examples/record_video.py [--steps 250] [--policy random|stand|sine] [--flat]
                                     [--mp4 videos/run.mp4] [--gif videos/run.gif] [--seed 0]
 
-A trained policy can be recorded once the PPO trainer exists (rl/); here the actions come from
-a simple built-in controller.
+This example drives the env API directly with simple built-in controllers; for a trained
+policy (checkpoint or ``policies/*.pt``) use ``python analysis/video.py --policy ...``.
 """
 import argparse
 import sys
