@@ -66,8 +66,10 @@ def gait_stats(contact, dt, duty=None):
     duty = c.mean(0) if duty is None else np.asarray(duty)
     periods = [np.median(np.diff(x)) * dt for x in td if len(x) >= 3]
     if len(td[0]) < 3 or not periods:
-        return dict(period=np.nan, duty=duty, phase=np.full(c.shape[1], np.nan), n_strides=len(td[0]))
+        return dict(period=np.nan, duty=duty, phase=np.full(c.shape[1], np.nan), n_strides=len(td[0]), stride_cv=np.nan)
     period = float(np.median(periods))
+    iv = np.concatenate([np.diff(x) * dt for x in td if len(x) >= 3])
+    stride_cv = float(np.std(iv) / np.mean(iv))  # 0 for a perfectly regular gait
     phase = np.zeros(c.shape[1])
     for k in range(1, c.shape[1]):
         if len(td[k]) == 0:
@@ -81,7 +83,7 @@ def gait_stats(contact, dt, duty=None):
                 rel.append(((i - prev[-1]) * dt / period) % 1.0)
         ang = 2 * np.pi * np.array(rel)
         phase[k] = (np.angle(np.mean(np.exp(1j * ang))) / (2 * np.pi)) % 1.0 if rel else np.nan
-    return dict(period=period, duty=duty, phase=phase, n_strides=len(td[0]))
+    return dict(period=period, duty=duty, phase=phase, n_strides=len(td[0]), stride_cv=stride_cv)
 
 
 def _near(a, b, tol=0.12):
@@ -89,8 +91,18 @@ def _near(a, b, tol=0.12):
     return d <= tol
 
 
-def classify_gait(stats) -> str:
-    """Name the gait from footfall phases (legs 0/1 front near/far, 2/3 rear near/far)."""
+def classify_gait(stats, max_cv: float = 0.35) -> str:
+    """Name the gait from footfall phases (legs 0/1 front near/far, 2/3 rear near/far).  When the
+    touchdown intervals vary by more than ``max_cv`` (coefficient of variation) the name is
+    prefixed "irregular", e.g. "irregular, pronk-like"."""
+    name = _classify(stats)
+    cv = stats.get("stride_cv", 0.0)
+    if name != "no periodic gait" and np.isfinite(cv) and cv > max_cv:
+        return f"irregular, {name}-like"
+    return name
+
+
+def _classify(stats) -> str:
     ph, duty = stats["phase"], stats["duty"]
     if not np.isfinite(stats["period"]) or np.any(~np.isfinite(ph)):
         return "no periodic gait"
@@ -203,13 +215,13 @@ def fig_gait(d, path):
     _shade_obstacles(axes[0], d)
     axes[0].axvspan(w0, w1, fill=False, ec="k", ls="--", lw=0.8)
     axes[0].set_title(f"Stance (lower leg touched the ground during the 40 ms step) per leg, whole episode: {_label(d)}",
-                      fontsize=10)
+                      fontsize=10, pad=14)
     per = stats["period"]
     ph = ", ".join(f"{p:.2f}" for p in stats["phase"][1:])
     duty = ", ".join(f"{x:.2f}" for x in stats["duty"])
     axes[1].set_title(f"Zoom on {w1 - w0:.1f} s (dashed box above). Gait from t > 1.5 s: {name}; stride "
-                      f"{1 / per if np.isfinite(per) else float('nan'):.2f} Hz, duty {duty}; touchdown phase vs leg 0: {ph}",
-                      fontsize=9)
+                      f"{1 / per if np.isfinite(per) else float('nan'):.2f} Hz (CV {stats['stride_cv']:.2f}), duty {duty}; "
+                      f"touchdown phase vs leg 0: {ph}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -258,7 +270,7 @@ def fig_velocity(runs, path, v_target=4.0):
     axes[1].set_xlabel("time (s)")
     axes[0].legend(fontsize=8, loc="lower right")
     axes[0].set_title("Body velocity (mean over each 40 ms step); shaded: body over a gap (blue) or stump (brown), "
-                      f"for {_label(runs[0])}", fontsize=9)
+                      f"for {_label(runs[0])}", fontsize=9, pad=14)
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -39,6 +39,19 @@ def test_gait_names_from_phases(phases, name):
     assert pg.classify_gait(st) == name
 
 
+def test_irregular_strides_are_flagged():
+    rng = np.random.default_rng(0)
+    t, c = 0.0, np.zeros((400, 4), bool)
+    while t < 400 * DT - 1:  # a bound whose stride length jumps between 0.3 s and 1.5 s
+        i = int(t / DT)
+        c[i:i + 3, :2] = True
+        c[i + 5:i + 8, 2:] = True
+        t += rng.choice([0.3, 1.5])
+    st = pg.gait_stats(c, DT)
+    assert st["stride_cv"] > 0.35 and pg.classify_gait(st) == "irregular, bound-like"
+    assert pg.gait_stats(pattern((0, 0, 0.5, 0.5)), DT)["stride_cv"] < 0.05
+
+
 def test_gait_stats_without_strides():
     st = pg.gait_stats(np.zeros((100, 4), bool), DT)
     assert np.isnan(st["period"]) and pg.classify_gait(st) == "no periodic gait"
