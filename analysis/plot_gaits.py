@@ -247,7 +247,7 @@ def fig_joints(runs, path, window=4.0):
                 ax.legend(fontsize=7, loc="upper right")
         axes[-1, col].set_xlabel("time (s)")
     fig.suptitle(f"Joint position commands and actual angles over {window:.0f} s (on plain ground where the course allows)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
@@ -279,16 +279,22 @@ def fig_velocity(runs, path, v_target=4.0):
 
 
 def fig_filmstrip(d, kind, path, n_snap=8):
-    """Overlaid snapshots while the body crosses the first obstacle of ``kind``; False if none was reached."""
+    """Overlaid snapshots while the body crosses the widest gap / tallest stump it got past (else
+    the first one of ``kind``); False if the course has none or the body never came near it."""
     import taichi_quad as tq
     from taichi_quad.draw import draw_scene
 
     plt = _plt()
-    spans = [s for s in obstacle_spans(d) if s[0] == kind]
-    if not spans:
-        return False
-    _, a, b = spans[0]
     x = d["q"][:, 0]
+    if kind == "gap":  # the widest gap (the tallest stump) that the body got past, else the first one
+        obs = [(g[1] - g[0], g[0], g[1]) for g in d["terrain_gaps"]]
+    else:
+        obs = [(bx[3] - float(np.interp(bx[0], d["terrain_x0"] + d["terrain_dx"] * np.arange(len(d["terrain_heights"])),
+                                           d["terrain_heights"])), bx[0], bx[1]) for bx in d["terrain_boxes"]]
+    if not obs:
+        return False
+    passed = [o for o in obs if x.max() > o[2]]
+    size, a, b = max(passed) if passed else min(obs, key=lambda o: o[1])
     idx = np.nonzero((x > a - 7) & (x < b + 5))[0]
     if len(idx) < 2:
         return False
@@ -312,7 +318,8 @@ def fig_filmstrip(d, kind, path, n_snap=8):
     ys = d["q"][pick, 1]
     ax.set_ylim(min(-9, ys.min() - 8), ys.max() + 5)
     ax.set_xlim(*x_range)
-    ax.set_title(f"Crossing a {kind} ({b - a:.1f} m wide): {_label(d)}; snapshots every "
+    what = f"{size:.1f} m wide" if kind == "gap" else f"{size:.1f} m high, {b - a:.1f} m wide"
+    ax.set_title(f"Crossing a {kind} ({what}): {_label(d)}; snapshots every "
                  f"{np.median(np.diff(pick)) * d['step_dt']:.2f} s; LiDAR rays at {d['t'][ray_at]:.2f} s (red: hit)",
                  fontsize=9)
     fig.tight_layout()
@@ -352,7 +359,7 @@ def fig_torque_acc(runs, path):
                 ax.set_title(_label(d))
                 ax.legend(fontsize=8)
     fig.suptitle("Torque and joint acceleration by phase of the leg (whole episode)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
