@@ -24,7 +24,6 @@ import json
 import platform
 import shlex
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -35,6 +34,9 @@ STEPS = 6_000_000
 EXPERIMENTS = {
     "baseline": ("baseline, [2,0]", "--reward baseline", (0, 0), None),
     "exp1_static_vxvy2": ("1: static, [2,0]", "--reward static --target vxvy --reward-kw v_target=2", (70, 2), (65, 0)),
+    "exp1_static_vxvy2_60s": ("1 with a 60 s time limit (1500 steps)",
+                              "--reward static --target vxvy --reward-kw v_target=2 --env-kw max_episode_steps=1500",
+                              (70, 2), (65, 0)),
     "exp2_static_vxvy5": ("2: static, [5,0]", "--reward static --target vxvy --reward-kw v_target=5", (0, 19), (0, 17)),
     "exp3_static_vxvy4": ("3: static, [4,0]", "--reward static --target vxvy", (85, 14), (94, 5)),
     "exp4_static_vx4": ("4: static, vx=4", "--reward static", (72, 25), (83, 17)),
