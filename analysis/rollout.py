@@ -69,14 +69,15 @@ def has_gap_and_stump(terrain) -> bool:
     return len(terrain.gaps) > 0 and len(terrain.boxes) > 0
 
 
-def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = False, max_steps: int = 0) -> dict:
-    """Run one deterministic episode; returns the arrays described in the module docstring."""
+def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = False, **env_kw):
+    """A one-env QuadVecEnv (no autoreset) for ``ctl``'s env config, reset onto the first course
+    from ``seed`` upwards with a gap and a stump (or the first course if ``any_course``).
+    Returns (env, first observation, the course seed used)."""
     import taichi_quad as tq
     from taichi_quad.envs.vector import ensure_taichi
 
     ensure_taichi()
-    ctl = Controller(policy if policy is not None else SHIPPED, seed)
-    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **ctl.env_kwargs)
+    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **env_kw, **ctl.env_kwargs)
     s = seed
     obs, _ = env.reset(seed=s)
     while not any_course and not has_gap_and_stump(env._terrain[0]):
@@ -85,6 +86,13 @@ def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = F
             raise RuntimeError("no course with both a gap and a stump in 1000 seeds; use any_course=True")
         obs, _ = env.reset(seed=s)
     ctl.stance_action = 2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1
+    return env, obs, s
+
+
+def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = False, max_steps: int = 0) -> dict:
+    """Run one deterministic episode; returns the arrays described in the module docstring."""
+    ctl = Controller(policy if policy is not None else SHIPPED, seed)
+    env, obs, s = open_course(ctl, seed, rough, any_course)
     terrain = env._terrain[0]
     T = max_steps or env.config.max_episode_steps
     rec = {k: [] for k in ("q", "qd", "foot_contact", "lidar")}

@@ -21,19 +21,8 @@ import rollout as ro  # noqa: E402
 
 def record(policy, seed=0, rough=True, steps=0, size=(600, 400), any_course=False):
     """Frames (list of (H, W, 3) uint8) and the outcome of one deterministic episode."""
-    import taichi_quad as tq
-    from taichi_quad.envs.vector import ensure_taichi
-
-    ensure_taichi()
     ctl = ro.Controller(policy, seed)
-    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, render_mode="rgb_array", render_size=tuple(size),
-                        **ctl.env_kwargs)
-    s = seed
-    obs, _ = env.reset(seed=s)
-    while not any_course and not ro.has_gap_and_stump(env._terrain[0]):
-        s += 1
-        obs, _ = env.reset(seed=s)
-    ctl.stance_action = 2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1
+    env, obs, s = ro.open_course(ctl, seed, rough, any_course, render_mode="rgb_array", render_size=tuple(size))
     frames = [env.render()]
     outcome = "stopped"
     for _ in range(steps or env.config.max_episode_steps):
