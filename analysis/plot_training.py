@@ -74,9 +74,9 @@ def plot(logs, out, x="steps", window=10):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(13, 8), sharex=True)
-    colors = plt.get_cmap("tab10")
+    colors = plt.get_cmap("tab10" if len(logs) <= 10 else "tab20")
     for i, L in enumerate(logs):
-        c = colors(i % 10)
+        c = colors(i % colors.N)
         if x == "wall" and np.isfinite(L.get("wall_s", [np.nan])).any():
             xs, xlabel = L["wall_s"] / 60.0, "wall-clock (min)"
         else:
