@@ -51,21 +51,26 @@ def main(argv=None):
         ap.error("--steps must be >= 0")
     if args.policy not in ro.BUILTIN and not Path(args.policy).exists():
         ap.error(f"policy file {args.policy} does not exist")
-    import imageio.v2 as imageio
-
     import taichi_quad as tq
 
     tq.init(args.arch)
     frames, outcome, seed = record(args.policy, args.seed, not args.flat, args.steps, args.size, args.any_course)
     print(f"{len(frames)} frames (course seed {seed}): {outcome}")
-    if args.mp4:
-        Path(args.mp4).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(args.mp4, frames, fps=25, macro_block_size=8)
-        print(f"wrote {args.mp4}")
-    if args.gif:
-        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(args.gif, [f[::2, ::2] for f in frames[::2]], duration=80, loop=0)  # half size, 12.5 fps
-        print(f"wrote {args.gif}")
+    write(frames, args.mp4, args.gif, gif_half_size=True)
+
+
+def write(frames, mp4="", gif="", gif_half_size=False):
+    """Write 25 fps frames as mp4 and/or gif (every 2nd frame: 12.5 fps; optionally half size)."""
+    import imageio.v2 as imageio
+
+    if mp4:
+        Path(mp4).parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(mp4, frames, fps=25, macro_block_size=8)
+        print(f"wrote {mp4}")
+    if gif:
+        Path(gif).parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(gif, [f[::2, ::2] if gif_half_size else f for f in frames[::2]], duration=80, loop=0)
+        print(f"wrote {gif}")
 
 
 if __name__ == "__main__":

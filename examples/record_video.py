@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "analysis"))
 import taichi_quad as tq  # noqa: E402
+import video  # noqa: E402  (analysis/video.py: the mp4 / gif writer)
 
 
 def main():
@@ -30,7 +32,6 @@ def main():
     args = ap.parse_args()
     if args.steps < 1:
         ap.error("--steps must be >= 1")
-    import imageio.v2 as imageio
 
     tq.init(args.arch)
     env = tq.QuadVecEnv(num_envs=1, rough=not args.flat, render_mode="rgb_array", render_size=tuple(args.size),
@@ -59,14 +60,7 @@ def main():
             print(f"episode ended at step {t + 1}: {why}, x = {info['x'][0]:.1f} m")
             break
     print(f"{len(frames)} frames, render {len(frames) / max(t_render, 1e-9):.0f} frames/s")
-    if args.mp4:
-        Path(args.mp4).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(args.mp4, frames, fps=25, macro_block_size=8)
-        print(f"wrote {args.mp4}")
-    if args.gif:
-        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(args.gif, frames[::2], duration=80, loop=0)  # 12.5 frames/s keeps it small
-        print(f"wrote {args.gif}")
+    video.write(frames, args.mp4, args.gif)  # gif at 12.5 frames/s keeps it small
 
 
 if __name__ == "__main__":
