@@ -555,15 +555,16 @@ class Simulator:
         return r1, r2
 
     @ti.func
-    def _blocks(self, K):
+    def _blocks(self, K, mtot, Ib):
         """Mass-matrix blocks: A (3x3 base), B (3x8 base-joint), D (2x8: leg k's 2x2 block in
-        columns 2k, 2k+1)."""
+        columns 2k, 2k+1).  ``mtot``: the robot's total mass, ``Ib``: the body's inertia (the
+        forward kernels pass the config's constants, the differentiable path its parameters)."""
         A = ti.Matrix.zero(float, 3, 3)
         B = ti.Matrix.zero(float, 3, N_JOINTS)
         D = ti.Matrix.zero(float, 2, N_JOINTS)
-        A[0, 0] = self.mtot
-        A[1, 1] = self.mtot
-        A[2, 2] = self.Ib
+        A[0, 0] = mtot
+        A[1, 1] = mtot
+        A[2, 2] = Ib
         for k in ti.static(range(N_LEGS)):
             rh = ti.Vector([K[0, k], K[1, k]])
             u1 = ti.Vector([K[2, k], K[3, k]])
@@ -601,6 +602,30 @@ class Simulator:
             self.contact_force[e, c] = ti.Vector([0.0, 0.0])
 
     @ti.func
+    def _contact_law(self, p, v, d, n, a_prev, was, mu):
+        """The penalty contact law at a point p (velocity v) at signed distance d < 0 with
+        outward normal n: a normal spring-damper (force >= 0) and a tangential stick spring
+        from the anchor (``a_prev`` when the point was already in contact, else p itself) capped
+        by Coulomb's ``mu`` * f_n.  Returns (force, new anchor).  Pure: shared by the forward
+        kernels and the differentiable path."""
+        vn = v.dot(n)
+        fn = ti.max(-self.kn * d - self.cn * vn, 0.0)
+        t = ti.Vector([n[1], -n[0]])
+        a = p
+        if was:
+            a = a_prev
+        s = (p - a).dot(t)
+        ft = -self.kt * s - self.ct * v.dot(t)
+        fmax = mu * fn
+        if ft > fmax:  # sliding: the stick spring stretches no further than Coulomb allows
+            ft = fmax
+            s = -ft / self.kt
+        elif ft < -fmax:
+            ft = -fmax
+            s = -ft / self.kt
+        return fn * n + ft * t, p - s * t
+
+    @ti.func
     def _contact(self, e, c, p, v, mu, hbound):
         """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
         ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
@@ -612,23 +637,8 @@ class Simulator:
             d, n = self.terrain.sdf(e, p)
             if d < 0.0:
                 touching = 1
-                vn = v.dot(n)
-                fn = ti.max(-self.kn * d - self.cn * vn, 0.0)
-                t = ti.Vector([n[1], -n[0]])
-                a = p
-                if self.in_contact[e, c]:
-                    a = self.anchor[e, c]
-                s = (p - a).dot(t)
-                ft = -self.kt * s - self.ct * v.dot(t)
-                fmax = mu * fn
-                if ft > fmax:  # sliding: the stick spring stretches no further than Coulomb allows
-                    ft = fmax
-                    s = -ft / self.kt
-                elif ft < -fmax:
-                    ft = -fmax
-                    s = -ft / self.kt
-                self.anchor[e, c] = p - s * t
-                F = fn * n + ft * t
+                F, a = self._contact_law(p, v, d, n, self.anchor[e, c], self.in_contact[e, c], mu)
+                self.anchor[e, c] = a
                 self.in_contact[e, c] = 1
                 self.contact_force[e, c] = F
             else:
@@ -636,71 +646,108 @@ class Simulator:
         return F, touching
 
     @ti.func
+    def _base_forces(self, bf, mtot):
+        """Start of the force sums: (Qb, Fext, Text) from the external body force ``bf``
+        (Fx, Fy, torque) and all of gravity's linear part (``mtot``: the total mass)."""
+        Qb = ti.Vector([bf[0], bf[1] + mtot * self.g, bf[2]])
+        Fext = ti.Vector([bf[0], bf[1] + mtot * self.g])
+        return Qb, Fext, bf[2]
+
+    @ti.func
+    def _leg_frame(self, k: ti.template(), K):
+        """(rh, u1, u2) of leg k: hip offset from the body centre, unit upper and lower leg."""
+        return ti.Vector([K[0, k], K[1, k]]), ti.Vector([K[2, k], K[3, k]]), ti.Vector([K[4, k], K[5, k]])
+
+    @ti.func
+    def _link_forces(self, k: ti.template(), K, qd, Qb, Text, Qa, Qk):
+        """Add gravity's torques and the velocity-product (centripetal) forces of leg k's two
+        links to the base forces Qb, the external torque Text and the leg's joint forces Qa, Qk."""
+        gv = ti.Vector([0.0, self.g])
+        ja = ti.static(3 + 2 * k)
+        rh, u1, u2 = self._leg_frame(k, K)
+        w0 = qd[2]
+        w1 = w0 + qd[ja]
+        w2 = w1 + qd[ja + 1]
+        for link in ti.static(range(2)):
+            m = ti.static(self.mu_ if link == 0 else self.ml)
+            r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
+            avp = -w0 * w0 * rh - w1 * w1 * (r1 - r2) - w2 * w2 * r2
+            r0 = rh + r1
+            Fi = -m * avp
+            Fg = m * gv
+            F = Fi + Fg
+            Qb += ti.Vector([Fi[0], Fi[1], _cross(r0, F)])
+            Text += _cross(r0, Fg)
+            Qa += _cross(r1, F)
+            Qk += _cross(r2, F)
+        return Qb, Text, Qa, Qk
+
+    @ti.func
+    def _leg_contact_point(self, k: ti.template(), lp, K, q, qd):
+        """Contact point ``lp`` = (segment, distance) of leg k: offsets r0 (from the body
+        centre), r1 (from the hip), r2 (from the knee), world position and velocity."""
+        ja = ti.static(3 + 2 * k)
+        rh, u1, u2 = self._leg_frame(k, K)
+        r1, r2 = self._leg_point(int(lp[0]), lp[1], u1, u2)
+        r0 = rh + r1
+        v = ti.Vector([qd[0], qd[1]]) + qd[2] * _perp(r0) + qd[ja] * _perp(r1) + qd[ja + 1] * _perp(r2)
+        return r0, r1, r2, ti.Vector([q[0], q[1]]) + r0, v
+
+    @ti.func
+    def _body_contact_point(self, bp, cs, q, qd):
+        """Body contact point ``bp`` (body frame): offset r0 from the centre, position, velocity."""
+        r0 = ti.Vector([cs[0] * bp[0] - cs[1] * bp[1], cs[1] * bp[0] + cs[0] * bp[1]])
+        v = ti.Vector([qd[0], qd[1]]) + qd[2] * _perp(r0)
+        return r0, ti.Vector([q[0], q[1]]) + r0, v
+
+    @ti.func
+    def _add_point_force(self, F, r0, r1, r2, Qb, Fext, Text, Qa, Qk):
+        """Map a world force F at a leg point (offsets r0, r1, r2) into the generalised forces."""
+        Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
+        Fext += F
+        Text += _cross(r0, F)
+        Qa += _cross(r1, F)
+        Qk += _cross(r2, F)
+        return Qb, Fext, Text, Qa, Qk
+
+    @ti.func
     def _forces(self, e, q, qd, tau, K, cs):
         """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
-        about the body's centre of mass, lower-leg contact flags (4) and body contact."""
-        X = ti.Vector([q[0], q[1]])
-        vX = ti.Vector([qd[0], qd[1]])
-        w0 = qd[2]
-        gv = ti.Vector([0.0, self.g])
-        bf = self.body_force[e]
-        Qb = ti.Vector([bf[0], bf[1] + self.mtot * self.g, bf[2]])  # all of gravity's linear part
+        about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
+        the contact anchors and flags of env e."""
+        Qb, Fext, Text = self._base_forces(self.body_force[e], self.mtot)
         Qj = ti.Vector.zero(float, N_JOINTS)
-        Fext = ti.Vector([bf[0], bf[1] + self.mtot * self.g])
-        Text = bf[2]
         feet = ti.Vector.zero(ti.i32, N_LEGS)
         hbound = self.terrain.height_bound(e, q[0])
         for k in ti.static(range(N_LEGS)):
-            ja = ti.static(3 + 2 * k)
-            rh = ti.Vector([K[0, k], K[1, k]])
-            u1 = ti.Vector([K[2, k], K[3, k]])
-            u2 = ti.Vector([K[4, k], K[5, k]])
-            w1 = w0 + qd[ja]
-            w2 = w1 + qd[ja + 1]
             Qa = tau[2 * k]
             Qk = tau[2 * k + 1]
-            # gravity and velocity-product (centripetal) forces at the two link centres
-            for link in ti.static(range(2)):
-                m = ti.static(self.mu_ if link == 0 else self.ml)
-                r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
-                avp = -w0 * w0 * rh - w1 * w1 * (r1 - r2) - w2 * w2 * r2
-                r0 = rh + r1
-                Fi = -m * avp
-                Fg = m * gv
-                F = Fi + Fg
-                Qb += ti.Vector([Fi[0], Fi[1], _cross(r0, F)])
-                Text += _cross(r0, Fg)
-                Qa += _cross(r1, F)
-                Qk += _cross(r2, F)
-            # contacts: knee, shin, foot
-            for j in range(self.n_lp):
-                lp = self.leg_pts[j]
-                r1, r2 = self._leg_point(int(lp[0]), lp[1], u1, u2)
-                r0 = rh + r1
-                v = vX + w0 * _perp(r0) + qd[ja] * _perp(r1) + qd[ja + 1] * _perp(r2)
-                F, touching = self._contact(e, k * self.n_lp + j, X + r0, v, self.mu_leg, hbound)
+            Qb, Text, Qa, Qk = self._link_forces(k, K, qd, Qb, Text, Qa, Qk)
+            for j in range(self.n_lp):  # contacts: knee, shin, foot
+                r0, r1, r2, p, v = self._leg_contact_point(k, self.leg_pts[j], K, q, qd)
+                F, touching = self._contact(e, k * self.n_lp + j, p, v, self.mu_leg, hbound)
                 if touching:
-                    Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
-                    Fext += F
-                    Text += _cross(r0, F)
-                    Qa += _cross(r1, F)
-                    Qk += _cross(r2, F)
+                    Qb, Fext, Text, Qa, Qk = self._add_point_force(F, r0, r1, r2, Qb, Fext, Text, Qa, Qk)
                     if self.leg_pts_lower[j]:
                         feet[k] = 1
             Qj[2 * k] = Qa
             Qj[2 * k + 1] = Qk
         body = 0
         for j in range(self.n_bp):
-            bp = self.body_pts[j]
-            r0 = ti.Vector([cs[0] * bp[0] - cs[1] * bp[1], cs[1] * bp[0] + cs[0] * bp[1]])
-            v = vX + w0 * _perp(r0)
-            F, touching = self._contact(e, N_LEGS * self.n_lp + j, X + r0, v, self.mu_body, hbound)
+            r0, p, v = self._body_contact_point(self.body_pts[j], cs, q, qd)
+            F, touching = self._contact(e, N_LEGS * self.n_lp + j, p, v, self.mu_body, hbound)
             if touching:
                 Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
                 Fext += F
                 Text += _cross(r0, F)
                 body = 1
         return Qb, Qj, Fext, Text, feet, body
+
+    @ti.func
+    def _pd(self, j: ti.template(), target, q, qd, kp, kd):
+        """PD torque of joint j, clipped to its torque limit."""
+        u = kp * (target - q[3 + j]) - kd * qd[3 + j]
+        return ti.min(ti.max(u, -self.tau_max[j]), self.tau_max[j])
 
     @ti.func
     def _solve(self, A, B, D, Qb, Qj):
@@ -761,8 +808,16 @@ class Simulator:
     def _substep(self, e, q, qd, tau, K, cs, A, B, D):
         """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
         at q; the same quantities at the new q are returned for the next substep."""
-        dt = self.dt
         Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs)
+        q_new, qd_new, K1, cs1, A1, B1, D1 = self._integrate(q, qd, A, B, D, Qb, Qj, Fext, Text, self.mtot, self.Ib)
+        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+
+    @ti.func
+    def _integrate(self, q, qd, A, B, D, Qb, Qj, Fext, Text, mtot, Ib):
+        """The rest of a substep, pure: solve M qdd = Q, semi-implicit Euler, joint speed and
+        position limits as internal impulses, and the base velocity from the momentum advanced
+        by the external impulses.  Returns q, qd and the kinematics and mass blocks at the new q."""
+        dt = self.dt
         vb = ti.Vector([qd[0], qd[1], qd[2]])
         vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
         pb = A @ vb + B @ vj  # linear momentum (2) and angular momentum about the body centre
@@ -791,7 +846,7 @@ class Simulator:
                 vlo[j] = lo
                 vhi[j] = hi
             active = 1
-            for _sweep in range(2):
+            for _sweep in ti.static(range(2)):
                 if active:
                     active = 0
                     for k in ti.static(range(N_LEGS)):
@@ -816,7 +871,7 @@ class Simulator:
             for i in ti.static(range(3)):
                 q_new[i] = q[i] + dt * vb_new[i]
         K1, cs1 = self._kin(q_new)
-        A1, B1, D1 = self._blocks(K1)
+        A1, B1, D1 = self._blocks(K1, mtot, Ib)
         if ti.static(not self.fixed):
             # base velocity from momentum advanced by the external impulses only
             P = ti.Vector([pb[0], pb[1]]) + dt * Fext
@@ -827,7 +882,7 @@ class Simulator:
         else:
             for i in ti.static(range(3)):
                 qd_new[i] = 0.0
-        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+        return q_new, qd_new, K1, cs1, A1, B1, D1
 
     @ti.kernel
     def _advance(self, n_ticks: ti.i32) -> ti.i32:
@@ -841,7 +896,7 @@ class Simulator:
                 q0 = q
                 qd0 = qd
                 K, cs = self._kin(q)
-                A, B, D = self._blocks(K)
+                A, B, D = self._blocks(K, self.mtot, self.Ib)
                 tau = ti.Vector.zero(float, N_JOINTS)
                 tau_abs = ti.Vector.zero(float, N_JOINTS)
                 qdd_sq = ti.Vector.zero(float, N_JOINTS)
@@ -852,8 +907,7 @@ class Simulator:
                 for _t in range(n_ticks):
                     if bad == 0:
                         for j in ti.static(range(N_JOINTS)):
-                            u = self.kp[j] * (self.target[e, j] - q[3 + j]) - self.kd[j] * qd[3 + j]
-                            tau[j] = ti.min(ti.max(u, -self.tau_max[j]), self.tau_max[j])
+                            tau[j] = self._pd(j, self.target[e, j], q, qd, self.kp[j], self.kd[j])
                             tau_abs[j] += ti.abs(tau[j])
                         for _s in range(self.substeps):
                             q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(e, q, qd, tau, K, cs, A, B, D)
