@@ -522,6 +522,12 @@ class Simulator:
     # ==================================================================
     # Physics
     # ==================================================================
+    # The stage functions below are shared by the forward kernels and the differentiable path
+    # (taichi_quad.diff).  They are written so that Taichi's reverse-mode autodiff compiles
+    # them quickly: no local matrix is mutated element by element or re-assigned (each is
+    # built once from scalar expressions held in Python lists); element stores into local
+    # matrices made the AD passes of Taichi 1.7 take minutes (measured in the README's
+    # "Differentiable simulation" section).
     @ti.func
     def _kin(self, q):
         """Kinematics at q: K (6x4), column k = [rh, u1, u2] of leg k (hip point relative to
@@ -529,42 +535,48 @@ class Simulator:
         th = q[2]
         c = ti.cos(th)
         s = ti.sin(th)
-        K = ti.Matrix.zero(float, 6, N_LEGS)
+        Kv = [0.0] * (6 * N_LEGS)  # Kv[6 k + i] = K[i, k]: scalar variables
         for k in ti.static(range(N_LEGS)):
-            hx = ti.static(self.hips[k][0])
-            hy = ti.static(self.hips[k][1])
-            p1 = th + q[3 + 2 * k]
-            p2 = p1 + q[4 + 2 * k]
-            K[0, k] = c * hx - s * hy
-            K[1, k] = s * hx + c * hy
-            K[2, k] = ti.sin(p1)
-            K[3, k] = -ti.cos(p1)
-            K[4, k] = ti.sin(p2)
-            K[5, k] = -ti.cos(p2)
+            rh, u1, u2 = self._leg_kin(c, s, th, self.hips[k][0], self.hips[k][1], q[3 + 2 * k], q[4 + 2 * k])
+            Kv[6 * k + 0] = rh[0]
+            Kv[6 * k + 1] = rh[1]
+            Kv[6 * k + 2] = u1[0]
+            Kv[6 * k + 3] = u1[1]
+            Kv[6 * k + 4] = u2[0]
+            Kv[6 * k + 5] = u2[1]
+        K = ti.Matrix([[Kv[6 * k + i] for k in ti.static(range(N_LEGS))] for i in ti.static(range(6))])
         return K, ti.Vector([c, s])
+
+    @ti.func
+    def _leg_kin(self, c, s, th, hx, hy, q_hip, q_knee):
+        """One leg's frame (rh, u1, u2) from the pitch (cos c, sin s, angle th), its hip point
+        (hx, hy) in the body frame and its joint angles."""
+        p1 = th + q_hip
+        p2 = p1 + q_knee
+        return (ti.Vector([c * hx - s * hy, s * hx + c * hy]), ti.Vector([ti.sin(p1), -ti.cos(p1)]),
+                ti.Vector([ti.sin(p2), -ti.cos(p2)]))
 
     @ti.func
     def _leg_point(self, seg, dist, u1, u2):
         """Offsets of the point ``dist`` metres down segment ``seg`` (0 upper, 1 lower) of a leg:
         r1 from the hip and r2 from the knee (zero on the upper leg)."""
-        r2 = ti.Vector([0.0, 0.0])
-        r1 = dist * u1
-        if seg != SEG_UPPER:
-            r2 = dist * u2
-            r1 = self.l1 * u1 + r2
-        return r1, r2
+        lower = seg != SEG_UPPER
+        r2x = ti.select(lower, dist * u2[0], 0.0)
+        r2y = ti.select(lower, dist * u2[1], 0.0)
+        r1 = ti.Vector([ti.select(lower, self.l1 * u1[0] + r2x, dist * u1[0]),
+                        ti.select(lower, self.l1 * u1[1] + r2y, dist * u1[1])])
+        return r1, ti.Vector([r2x, r2y])
 
     @ti.func
     def _blocks(self, K, mtot, Ib):
         """Mass-matrix blocks: A (3x3 base), B (3x8 base-joint), D (2x8: leg k's 2x2 block in
         columns 2k, 2k+1).  ``mtot``: the robot's total mass, ``Ib``: the body's inertia (the
         forward kernels pass the config's constants, the differentiable path its parameters)."""
-        A = ti.Matrix.zero(float, 3, 3)
-        B = ti.Matrix.zero(float, 3, N_JOINTS)
-        D = ti.Matrix.zero(float, 2, N_JOINTS)
-        A[0, 0] = mtot
-        A[1, 1] = mtot
-        A[2, 2] = Ib
+        a02 = 0.0
+        a12 = 0.0
+        a22 = Ib
+        Bc = [0.0] * (3 * N_JOINTS)  # Bc[3 column + row]: scalar variables
+        Dc = [0.0] * (2 * N_JOINTS)  # Dc[2 column + row]
         for k in ti.static(range(N_LEGS)):
             rh = ti.Vector([K[0, k], K[1, k]])
             u1 = ti.Vector([K[2, k], K[3, k]])
@@ -576,23 +588,26 @@ class Simulator:
                 r0 = rh + r1
                 c0 = _perp(r0)
                 c1 = _perp(r1)
-                A[0, 2] += m * c0[0]
-                A[1, 2] += m * c0[1]
-                A[2, 2] += m * c0.dot(c0) + I
-                B[0, 2 * k] += m * c1[0]
-                B[1, 2 * k] += m * c1[1]
-                B[2, 2 * k] += m * c0.dot(c1) + I
-                D[0, 2 * k] += m * c1.dot(c1) + I
+                a02 = a02 + m * c0[0]
+                a12 = a12 + m * c0[1]
+                a22 = a22 + (m * c0.dot(c0) + I)
+                ca = ti.static(2 * k)
+                Bc[3 * ca] = Bc[3 * ca] + m * c1[0]
+                Bc[3 * ca + 1] = Bc[3 * ca + 1] + m * c1[1]
+                Bc[3 * ca + 2] = Bc[3 * ca + 2] + (m * c0.dot(c1) + I)
+                Dc[2 * ca] = Dc[2 * ca] + (m * c1.dot(c1) + I)
                 if ti.static(link == 1):
                     c2 = _perp(r2)
-                    B[0, 2 * k + 1] += m * c2[0]
-                    B[1, 2 * k + 1] += m * c2[1]
-                    B[2, 2 * k + 1] += m * c0.dot(c2) + I
-                    D[0, 2 * k + 1] += m * c1.dot(c2) + I
-                    D[1, 2 * k] += m * c1.dot(c2) + I
-                    D[1, 2 * k + 1] += m * c2.dot(c2) + I
-        A[2, 0] = A[0, 2]
-        A[2, 1] = A[1, 2]
+                    cb = ti.static(2 * k + 1)
+                    Bc[3 * cb] = Bc[3 * cb] + m * c2[0]
+                    Bc[3 * cb + 1] = Bc[3 * cb + 1] + m * c2[1]
+                    Bc[3 * cb + 2] = Bc[3 * cb + 2] + (m * c0.dot(c2) + I)
+                    Dc[2 * cb] = Dc[2 * cb] + (m * c1.dot(c2) + I)
+                    Dc[2 * ca + 1] = Dc[2 * ca + 1] + (m * c1.dot(c2) + I)
+                    Dc[2 * cb + 1] = Dc[2 * cb + 1] + (m * c2.dot(c2) + I)
+        A = ti.Matrix([[mtot, 0.0, a02], [0.0, mtot, a12], [a02, a12, a22]])
+        B = ti.Matrix([[Bc[3 * j + i] for j in ti.static(range(N_JOINTS))] for i in ti.static(range(3))])
+        D = ti.Matrix([[Dc[2 * j + i] for j in ti.static(range(N_JOINTS))] for i in ti.static(range(2))])
         return A, B, D
 
     @ti.func
@@ -606,24 +621,21 @@ class Simulator:
         """The penalty contact law at a point p (velocity v) at signed distance d < 0 with
         outward normal n: a normal spring-damper (force >= 0) and a tangential stick spring
         from the anchor (``a_prev`` when the point was already in contact, else p itself) capped
-        by Coulomb's ``mu`` * f_n.  Returns (force, new anchor).  Pure: shared by the forward
-        kernels and the differentiable path."""
-        vn = v.dot(n)
+        by Coulomb's ``mu`` * f_n; sliding, the stick spring stretches no further than Coulomb
+        allows.  Returns (force, new anchor).  Pure: shared by the forward kernels and the
+        differentiable path."""
+        vn = v[0] * n[0] + v[1] * n[1]
         fn = ti.max(-self.kn * d - self.cn * vn, 0.0)
-        t = ti.Vector([n[1], -n[0]])
-        a = p
-        if was:
-            a = a_prev
-        s = (p - a).dot(t)
-        ft = -self.kt * s - self.ct * v.dot(t)
+        tx = n[1]
+        ty = -n[0]
+        ax = ti.select(was != 0, a_prev[0], p[0])
+        ay = ti.select(was != 0, a_prev[1], p[1])
+        s0 = (p[0] - ax) * tx + (p[1] - ay) * ty
+        ft0 = -self.kt * s0 - self.ct * (v[0] * tx + v[1] * ty)
         fmax = mu * fn
-        if ft > fmax:  # sliding: the stick spring stretches no further than Coulomb allows
-            ft = fmax
-            s = -ft / self.kt
-        elif ft < -fmax:
-            ft = -fmax
-            s = -ft / self.kt
-        return fn * n + ft * t, p - s * t
+        ft = ti.min(ti.max(ft0, -fmax), fmax)
+        s = ti.select(ft != ft0, -ft / self.kt, s0)
+        return ti.Vector([fn * n[0] + ft * tx, fn * n[1] + ft * ty]), ti.Vector([p[0] - s * tx, p[1] - s * ty])
 
     @ti.func
     def _contact(self, e, c, p, v, mu, hbound):
@@ -659,38 +671,37 @@ class Simulator:
         return ti.Vector([K[0, k], K[1, k]]), ti.Vector([K[2, k], K[3, k]]), ti.Vector([K[4, k], K[5, k]])
 
     @ti.func
-    def _link_forces(self, k: ti.template(), K, qd, Qb, Text, Qa, Qk):
-        """Add gravity's torques and the velocity-product (centripetal) forces of leg k's two
-        links to the base forces Qb, the external torque Text and the leg's joint forces Qa, Qk."""
-        gv = ti.Vector([0.0, self.g])
+    def _link_force(self, k: ti.template(), link: ti.template(), K, qd):
+        """Gravity's torques and the velocity-product (centripetal) forces of link ``link``
+        (0 upper, 1 lower) of leg k: increments (dQb (3), dText, dQa, dQk) of the base forces,
+        the external torque and the leg's two joint forces."""
         ja = ti.static(3 + 2 * k)
         rh, u1, u2 = self._leg_frame(k, K)
         w0 = qd[2]
         w1 = w0 + qd[ja]
         w2 = w1 + qd[ja + 1]
-        for link in ti.static(range(2)):
-            m = ti.static(self.mu_ if link == 0 else self.ml)
-            r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
-            avp = -w0 * w0 * rh - w1 * w1 * (r1 - r2) - w2 * w2 * r2
-            r0 = rh + r1
-            Fi = -m * avp
-            Fg = m * gv
-            F = Fi + Fg
-            Qb += ti.Vector([Fi[0], Fi[1], _cross(r0, F)])
-            Text += _cross(r0, Fg)
-            Qa += _cross(r1, F)
-            Qk += _cross(r2, F)
-        return Qb, Text, Qa, Qk
+        m = ti.static(self.mu_ if link == 0 else self.ml)
+        r1, r2 = self._leg_point(link, ti.static(0.5 * (self.l1 if link == 0 else self.l2)), u1, u2)
+        avp = -w0 * w0 * rh - w1 * w1 * (r1 - r2) - w2 * w2 * r2
+        r0 = rh + r1
+        Fi = -m * avp
+        Fg = m * ti.Vector([0.0, self.g])
+        F = Fi + Fg
+        return ti.Vector([Fi[0], Fi[1], _cross(r0, F)]), _cross(r0, Fg), _cross(r1, F), _cross(r2, F)
 
     @ti.func
     def _leg_contact_point(self, k: ti.template(), lp, K, q, qd):
         """Contact point ``lp`` = (segment, distance) of leg k: offsets r0 (from the body
         centre), r1 (from the hip), r2 (from the knee), world position and velocity."""
-        ja = ti.static(3 + 2 * k)
         rh, u1, u2 = self._leg_frame(k, K)
+        return self._leg_point_state(rh, u1, u2, lp, q, qd, qd[3 + 2 * k], qd[4 + 2 * k])
+
+    @ti.func
+    def _leg_point_state(self, rh, u1, u2, lp, q, qd, w_hip, w_knee):
+        """:meth:`_leg_contact_point` from the leg's frame and joint speeds."""
         r1, r2 = self._leg_point(int(lp[0]), lp[1], u1, u2)
         r0 = rh + r1
-        v = ti.Vector([qd[0], qd[1]]) + qd[2] * _perp(r0) + qd[ja] * _perp(r1) + qd[ja + 1] * _perp(r2)
+        v = ti.Vector([qd[0], qd[1]]) + qd[2] * _perp(r0) + w_hip * _perp(r1) + w_knee * _perp(r2)
         return r0, r1, r2, ti.Vector([q[0], q[1]]) + r0, v
 
     @ti.func
@@ -701,20 +712,11 @@ class Simulator:
         return r0, ti.Vector([q[0], q[1]]) + r0, v
 
     @ti.func
-    def _add_point_force(self, F, r0, r1, r2, Qb, Fext, Text, Qa, Qk):
-        """Map a world force F at a leg point (offsets r0, r1, r2) into the generalised forces."""
-        Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
-        Fext += F
-        Text += _cross(r0, F)
-        Qa += _cross(r1, F)
-        Qk += _cross(r2, F)
-        return Qb, Fext, Text, Qa, Qk
-
-    @ti.func
     def _forces(self, e, q, qd, tau, K, cs):
         """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
         about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
-        the contact anchors and flags of env e."""
+        the contact anchors and flags of env e.  (The differentiable path sums the same terms
+        in the same order from stored contact forces: ``DiffSimulator._k_forces``.)"""
         Qb, Fext, Text = self._base_forces(self.body_force[e], self.mtot)
         Qj = ti.Vector.zero(float, N_JOINTS)
         feet = ti.Vector.zero(ti.i32, N_LEGS)
@@ -722,12 +724,21 @@ class Simulator:
         for k in ti.static(range(N_LEGS)):
             Qa = tau[2 * k]
             Qk = tau[2 * k + 1]
-            Qb, Text, Qa, Qk = self._link_forces(k, K, qd, Qb, Text, Qa, Qk)
+            for link in ti.static(range(2)):
+                dQb, dT, dQa, dQk = self._link_force(k, link, K, qd)
+                Qb += dQb
+                Text += dT
+                Qa += dQa
+                Qk += dQk
             for j in range(self.n_lp):  # contacts: knee, shin, foot
                 r0, r1, r2, p, v = self._leg_contact_point(k, self.leg_pts[j], K, q, qd)
                 F, touching = self._contact(e, k * self.n_lp + j, p, v, self.mu_leg, hbound)
                 if touching:
-                    Qb, Fext, Text, Qa, Qk = self._add_point_force(F, r0, r1, r2, Qb, Fext, Text, Qa, Qk)
+                    Qb += ti.Vector([F[0], F[1], _cross(r0, F)])
+                    Fext += F
+                    Text += _cross(r0, F)
+                    Qa += _cross(r1, F)
+                    Qk += _cross(r2, F)
                     if self.leg_pts_lower[j]:
                         feet[k] = 1
             Qj[2 * k] = Qa
@@ -751,35 +762,37 @@ class Simulator:
 
     @ti.func
     def _solve(self, A, B, D, Qb, Qj):
-        """Exact solve of the arrowhead system [[A, B], [B^T, blockdiag(D_k)]] a = [Qb, Qj]."""
-        S = A
-        r = Qb
-        Dinv = ti.Matrix.zero(float, 2, N_JOINTS)
-        for k in ti.static(range(N_LEGS)):
-            Dk = ti.Matrix([[D[0, 2 * k], D[0, 2 * k + 1]], [D[1, 2 * k], D[1, 2 * k + 1]]])
-            Di = Dk.inverse()
-            Bk = ti.Matrix([[B[i, 2 * k], B[i, 2 * k + 1]] for i in ti.static(range(3))])
-            BD = Bk @ Di
-            S -= BD @ Bk.transpose()
-            r -= BD @ ti.Vector([Qj[2 * k], Qj[2 * k + 1]])
-            for i in ti.static(range(2)):
-                Dinv[i, 2 * k] = Di[i, 0]
-                Dinv[i, 2 * k + 1] = Di[i, 1]
+        """Exact solve of the arrowhead system [[A, B], [B^T, blockdiag(D_k)]] a = [Qb, Qj].
+        Returns (a_base (3), a_joints (8), S^-1 (3x3), D^-1 (2x8, leg k's block in columns 2k, 2k+1))."""
+        S0, r0, D0 = self._leg_schur(0, B, D, Qj)
+        S1, r1, D1 = self._leg_schur(1, B, D, Qj)
+        S2, r2, D2 = self._leg_schur(2, B, D, Qj)
+        S3, r3, D3 = self._leg_schur(3, B, D, Qj)
+        Dis = (D0, D1, D2, D3)
+        S = A - S0 - S1 - S2 - S3
+        r = Qb - r0 - r1 - r2 - r3
         ab = ti.Vector([0.0, 0.0, 0.0])
-        if ti.static(not self.fixed):
-            ab = S.inverse() @ r
-        aj = ti.Vector.zero(float, N_JOINTS)
-        for k in ti.static(range(N_LEGS)):
-            rk = ti.Vector([Qj[2 * k], Qj[2 * k + 1]])
-            for i in ti.static(range(3)):
-                rk[0] -= B[i, 2 * k] * ab[i]
-                rk[1] -= B[i, 2 * k + 1] * ab[i]
-            aj[2 * k] = Dinv[0, 2 * k] * rk[0] + Dinv[0, 2 * k + 1] * rk[1]
-            aj[2 * k + 1] = Dinv[1, 2 * k] * rk[0] + Dinv[1, 2 * k + 1] * rk[1]
         Sinv = ti.Matrix.zero(float, 3, 3)
         if ti.static(not self.fixed):
             Sinv = S.inverse()
-        return ab, aj, Sinv, Dinv
+            ab = S.inverse() @ r
+        aj = [0.0] * N_JOINTS
+        for k in ti.static(range(N_LEGS)):
+            rk0 = Qj[2 * k] - B[0, 2 * k] * ab[0] - B[1, 2 * k] * ab[1] - B[2, 2 * k] * ab[2]
+            rk1 = Qj[2 * k + 1] - B[0, 2 * k + 1] * ab[0] - B[1, 2 * k + 1] * ab[1] - B[2, 2 * k + 1] * ab[2]
+            aj[2 * k] = Dis[k][0, 0] * rk0 + Dis[k][0, 1] * rk1
+            aj[2 * k + 1] = Dis[k][1, 0] * rk0 + Dis[k][1, 1] * rk1
+        Dinv = ti.Matrix([[Dis[j // 2][i, j % 2] for j in ti.static(range(N_JOINTS))] for i in ti.static(range(2))])
+        return ab, ti.Vector(aj), Sinv, Dinv
+
+    @ti.func
+    def _leg_schur(self, k: ti.template(), B, D, Qj):
+        """Leg k's part of the Schur complement: (B_k D_k^-1 B_k^T, B_k D_k^-1 Qj_k, D_k^-1)."""
+        Dk = ti.Matrix([[D[0, 2 * k], D[0, 2 * k + 1]], [D[1, 2 * k], D[1, 2 * k + 1]]])
+        Di = Dk.inverse()
+        Bk = ti.Matrix([[B[i, 2 * k], B[i, 2 * k + 1]] for i in ti.static(range(3))])
+        BD = Bk @ Di
+        return BD @ Bk.transpose(), BD @ ti.Vector([Qj[2 * k], Qj[2 * k + 1]]), Di
 
     @ti.func
     def _joint_response(self, k: ti.template(), i: ti.template(), B, Sinv, Dinv):
@@ -789,62 +802,70 @@ class Simulator:
         d1 = Dinv[1, 2 * k + i]
         r = ti.Vector([-(B[m, 2 * k] * d0 + B[m, 2 * k + 1] * d1) for m in ti.static(range(3))])
         ab = Sinv @ r
-        x = ti.Vector.zero(float, N_Q)
-        for m in ti.static(range(3)):
-            x[m] = ab[m]
+        x = [ab[0], ab[1], ab[2]] + [0.0] * N_JOINTS
         for leg in ti.static(range(N_LEGS)):
             r0 = -(B[0, 2 * leg] * ab[0] + B[1, 2 * leg] * ab[1] + B[2, 2 * leg] * ab[2])
             r1 = -(B[0, 2 * leg + 1] * ab[0] + B[1, 2 * leg + 1] * ab[1] + B[2, 2 * leg + 1] * ab[2])
             if ti.static(leg == k):
                 if ti.static(i == 0):
-                    r0 += 1.0
+                    r0 = r0 + 1.0
                 else:
-                    r1 += 1.0
+                    r1 = r1 + 1.0
             x[3 + 2 * leg] = Dinv[0, 2 * leg] * r0 + Dinv[0, 2 * leg + 1] * r1
             x[4 + 2 * leg] = Dinv[1, 2 * leg] * r0 + Dinv[1, 2 * leg + 1] * r1
-        return x
+        return ti.Vector(x)
 
     @ti.func
     def _substep(self, e, q, qd, tau, K, cs, A, B, D):
         """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
         at q; the same quantities at the new q are returned for the next substep."""
         Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs)
-        q_new, qd_new, K1, cs1, A1, B1, D1 = self._integrate(q, qd, A, B, D, Qb, Qj, Fext, Text, self.mtot, self.Ib)
+        vel, pb, Sinv, Dinv = self._free_velocity(qd, A, B, D, Qb, Qj)
+        vel = self._limit_velocity(q, vel, B, Sinv, Dinv)
+        q_new, qd_new, K1, cs1, A1, B1, D1 = self._project(q, qd, vel, pb, Fext, Text, self.mtot, self.Ib)
         return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
 
     @ti.func
-    def _integrate(self, q, qd, A, B, D, Qb, Qj, Fext, Text, mtot, Ib):
-        """The rest of a substep, pure: solve M qdd = Q, semi-implicit Euler, joint speed and
-        position limits as internal impulses, and the base velocity from the momentum advanced
-        by the external impulses.  Returns q, qd and the kinematics and mass blocks at the new q."""
+    def _free_velocity(self, qd, A, B, D, Qb, Qj):
+        """Velocity after an unconstrained Euler step, qd + dt M^-1 Q; also the momentum pb
+        (linear (2), angular about the body centre) at qd and the solve's factors."""
         dt = self.dt
         vb = ti.Vector([qd[0], qd[1], qd[2]])
         vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
         pb = A @ vb + B @ vj  # linear momentum (2) and angular momentum about the body centre
         ab, aj, Sinv, Dinv = self._solve(A, B, D, Qb, Qj)
-        vel = ti.Vector.zero(float, N_Q)
-        for i in ti.static(range(3)):
-            vel[i] = vb[i] + dt * ab[i]
+        vel = ti.Vector([vb[i] + dt * ab[i] for i in ti.static(range(3))] +
+                        [vj[j] + dt * aj[j] for j in ti.static(range(N_JOINTS))])
+        return vel, pb, Sinv, Dinv
+
+    @ti.func
+    def _velocity_bounds(self, q):
+        """Allowed joint-speed interval (lo, hi) (8 each): the speed limit (paper Alg. 2) and
+        the speed that lands the joint exactly on its position limit within one substep."""
+        dt = self.dt
+        vlo = [0.0] * N_JOINTS
+        vhi = [0.0] * N_JOINTS
         for j in ti.static(range(N_JOINTS)):
-            vel[3 + j] = vj[j] + dt * aj[j]
+            lo = -1.0e30
+            hi = 1.0e30
+            if ti.static(self.use_speed):
+                lo = -self.v_max[j]
+                hi = self.v_max[j]
+            if ti.static(self.use_limits):
+                hi = ti.min(hi, ti.max((self.q_hi[j] - q[3 + j]) / dt, 0.0))
+                lo = ti.max(lo, ti.min((self.q_lo[j] - q[3 + j]) / dt, 0.0))
+            vlo[j] = lo
+            vhi[j] = hi
+        return ti.Vector(vlo), ti.Vector(vhi)
+
+    @ti.func
+    def _limit_velocity(self, q, vel, B, Sinv, Dinv):
+        """Joint speed and position limits applied to the velocity ``vel`` at q.  Violations
+        are removed by impulses along the joint (internal: momentum is kept; inelastic: energy
+        can only drop), two projected Gauss-Seidel sweeps, then an exact clamp of the remainder.
+        (Its adjoint is written by hand: ``DiffSimulator._b_limits``.)"""
         if ti.static(self.use_speed or self.use_limits):
-            # Allowed joint-speed interval: the speed limit (paper Alg. 2) and the speed that
-            # lands the joint exactly on its position limit.  Violations are removed by
-            # impulses along the joint (internal: momentum is kept; inelastic: energy can only
-            # drop), two projected Gauss-Seidel sweeps, then an exact clamp of the remainder.
-            vlo = ti.Vector.zero(float, N_JOINTS)
-            vhi = ti.Vector.zero(float, N_JOINTS)
-            for j in ti.static(range(N_JOINTS)):
-                lo = -1.0e30
-                hi = 1.0e30
-                if ti.static(self.use_speed):
-                    lo = -self.v_max[j]
-                    hi = self.v_max[j]
-                if ti.static(self.use_limits):
-                    hi = ti.min(hi, ti.max((self.q_hi[j] - q[3 + j]) / dt, 0.0))
-                    lo = ti.max(lo, ti.min((self.q_lo[j] - q[3 + j]) / dt, 0.0))
-                vlo[j] = lo
-                vhi[j] = hi
+            vlo, vhi = self._velocity_bounds(q)
             active = 1
             for _sweep in ti.static(range(2)):
                 if active:
@@ -860,28 +881,32 @@ class Simulator:
                                 active = 1
             for j in ti.static(range(N_JOINTS)):
                 vel[3 + j] = ti.min(ti.max(vel[3 + j], vlo[j]), vhi[j])
+        return vel
+
+    @ti.func
+    def _project(self, q, qd, vel, pb, Fext, Text, mtot, Ib):
+        """Integrate positions with ``vel`` and set the base velocity from the momentum pb
+        advanced by the external impulses.  Returns q, qd and the kinematics and mass blocks at
+        the new q."""
+        dt = self.dt
         vb_new = ti.Vector([vel[0], vel[1], vel[2]])
         vj_new = ti.Vector([vel[3 + j] for j in ti.static(range(N_JOINTS))])
-        q_new = q
-        qd_new = qd
-        for j in ti.static(range(N_JOINTS)):
-            q_new[3 + j] = q[3 + j] + dt * vj_new[j]
-            qd_new[3 + j] = vj_new[j]
+        qb = [q[0], q[1], q[2]]
         if ti.static(not self.fixed):
             for i in ti.static(range(3)):
-                q_new[i] = q[i] + dt * vb_new[i]
+                qb[i] = q[i] + dt * vb_new[i]
+        q_new = ti.Vector(qb + [q[3 + j] + dt * vj_new[j] for j in ti.static(range(N_JOINTS))])
         K1, cs1 = self._kin(q_new)
         A1, B1, D1 = self._blocks(K1, mtot, Ib)
+        vbp = [0.0, 0.0, 0.0]
         if ti.static(not self.fixed):
             # base velocity from momentum advanced by the external impulses only
             P = ti.Vector([pb[0], pb[1]]) + dt * Fext
             L = pb[2] + dt * Text - dt * _cross(ti.Vector([vb_new[0], vb_new[1]]), P)
             vb_proj = A1.inverse() @ (ti.Vector([P[0], P[1], L]) - B1 @ vj_new)
             for i in ti.static(range(3)):
-                qd_new[i] = vb_proj[i]
-        else:
-            for i in ti.static(range(3)):
-                qd_new[i] = 0.0
+                vbp[i] = vb_proj[i]
+        qd_new = ti.Vector(vbp + [vj_new[j] for j in ti.static(range(N_JOINTS))])
         return q_new, qd_new, K1, cs1, A1, B1, D1
 
     @ti.kernel
