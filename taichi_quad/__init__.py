@@ -9,7 +9,8 @@ Quick start::
     sim.set_state(np.tile(sim.model.stance_q(0.4, -0.8), (64, 1)))
     sim.step(targets)                       # one 40 ms policy step (4 PD ticks)
 
-See README.md for the coordinates, the physics and the terrain API.
+See README.md for the coordinates, the physics and the terrain API; ``tq.DiffSimulator``
+gives gradients of rollouts (taichi_quad.diff).
 """
 from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
 from .model import Model
@@ -28,11 +29,15 @@ def __getattr__(name):
         from .sim import Simulator
 
         return Simulator
+    if name == "DiffSimulator":
+        from .diff import DiffSimulator
+
+        return DiffSimulator
     raise AttributeError(name)
 
 
 __all__ = [
-    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool",
+    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "DiffSimulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool",
     "Box", "Gap", "Flat", "Heightfield", "generate_courses", "sdf_numpy", "JOINT_NAMES", "Q_NAMES",
     "N_JOINTS", "N_LEGS", "N_Q", "QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "OBS_LAYOUT", "OBS_NAMES",
 ]

@@ -15,7 +15,7 @@ class _Rollout(torch.autograd.Function):
         dsim.set_params(**{k: (v.detach().cpu().numpy() if v is not None else current[k]) for k, v in params.items()})
         out = dsim.forward(q0.detach().cpu().numpy(), qd0.detach().cpu().numpy(), targets.detach().cpu().numpy())
         ctx.dsim = dsim
-        ctx.token = dsim._token = object()
+        ctx.token = dsim._token = object()  # forward() clears it: a later rollout makes this one stale
         ctx.device = q0.device
         return torch.from_numpy(out["q"]).to(q0.device), torch.from_numpy(out["qd"]).to(q0.device)
 

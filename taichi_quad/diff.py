@@ -139,8 +139,8 @@ class DiffSimulator:
         self.mw = grad_field(N)
         self._grad_fields = (self.q, self.qd, self.anchor, self.fgen, self.tau, self.Qg, self.vfree, self.pb, self.vlim,
                              self.target, self.mass, self.friction, self.kp, self.kd)
-        self.set_params()
-        self._forward_done = False
+        self.reset_params()
+        self._token = None
 
     # ------------------------------------------------------------------ public API
     def set_terrain(self, terrain: Union[Terrain, TerrainBatch], env_ids=None) -> None:
@@ -154,16 +154,19 @@ class DiffSimulator:
         self._forward_done = False
 
     def set_params(self, mass=None, friction=None, kp=None, kd=None) -> None:
-        """Per-env physical parameters; None restores the config's value.  Shapes: mass (body,
-        kg) and friction (legs) (n_envs,) or a scalar; kp, kd (n_envs, 8), (8,) or a scalar."""
-        cfg = self.config
-        vals = dict(mass=mass if mass is not None else cfg.body_mass,
-                    friction=friction if friction is not None else cfg.friction,
-                    kp=kp if kp is not None else np.array(cfg.kp), kd=kd if kd is not None else np.array(cfg.kd))
-        arrays = {name: self._param_array(name, vals[name]) for name in _PARAMS}  # validate all first
-        for name in _PARAMS:
-            getattr(self, name).from_numpy(arrays[name])
+        """Set per-env physical parameters; those left None keep their current values.
+        Shapes: mass (body, kg) and friction (legs) (n_envs,) or a scalar; kp, kd (n_envs, 8),
+        (8,) or a scalar.  :meth:`reset_params` restores the config's values."""
+        given = dict(mass=mass, friction=friction, kp=kp, kd=kd)
+        arrays = {k: self._param_array(k, v) for k, v in given.items() if v is not None}  # validate all first
+        for name, a in arrays.items():
+            getattr(self, name).from_numpy(a)
         self._forward_done = False
+
+    def reset_params(self) -> None:
+        """Parameters back to the config's values (body_mass, friction, kp, kd)."""
+        cfg = self.config
+        self.set_params(mass=cfg.body_mass, friction=cfg.friction, kp=np.array(cfg.kp), kd=np.array(cfg.kd))
 
     def get_params(self) -> dict:
         """The current parameters as NumPy arrays (see :meth:`set_params`)."""
@@ -187,6 +190,7 @@ class DiffSimulator:
         if not np.all(np.isfinite(tg)):
             raise ValueError("targets: contains NaN or inf")
         self._forward_done = False
+        self._token = None  # the PyTorch front end's handle on the stored trajectory
         self._init(q0, qd0, np.ascontiguousarray(tg, dtype=self.np_float))
         for s in range(self.T):
             tick = s // self.substeps
@@ -258,13 +262,15 @@ class DiffSimulator:
         return rollout(self, q0, qd0, targets, mass, friction, kp, kd)
 
     def memory_bytes(self) -> int:
-        """Bytes held by the time-indexed fields (values and gradients)."""
-        fb = 8 if self.np_float == np.float64 else 4
-        T, N, ncp, nt = self.T, self.n_envs, self.n_cp, self.n_ticks
-        with_grad = 2 * (T + 1) * N * N_Q + 2 * (T + 1) * N * ncp + 2 * T * N * ncp + 2 * nt * N * N_JOINTS \
-            + T * N * (14 + N_Q + 3 + N_Q)
-        no_grad = T * N * N_Q + T * N * ncp * 5
-        return (2 * with_grad + no_grad) * fb + 4 * (T + 1) * N * ncp
+        """Bytes held by this object's fields (values, and gradients where kept), the
+        simulator's own fields excluded."""
+        total = 0
+        for f in vars(self).values():
+            if isinstance(f, (ti.ScalarField, ti.MatrixField)):
+                n = int(np.prod(f.shape)) * (f.n * f.m if isinstance(f, ti.MatrixField) else 1)
+                size = 4 if f.dtype in (ti.f32, ti.i32) else 8
+                total += n * size * (2 if f.snode.ptr.has_adjoint() else 1)
+        return total
 
     # ------------------------------------------------------------------ helpers
     def _param_array(self, name, value) -> np.ndarray:
@@ -657,7 +663,6 @@ class DiffSimulator:
             for i in ti.static(range(N_Q)):
                 self.Qg.grad[s, e, i] += lam[i]
             # momentum pb = A qd_b + B qd_j
-            vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
             gb = A @ pbb
             gj = B.transpose() @ pbb
             for i in ti.static(range(3)):
