@@ -475,41 +475,20 @@ class DiffSimulator:
 
     @ti.kernel
     def _k_limits(self, s: ti.i32):
-        """Joint speed and position limits: vlim[s] from vfree[s] (the same sweeps as
-        :meth:`Simulator._limit_velocity`, which the result equals), recording each impulse."""
-        sim = self.sim
+        """Joint speed and position limits: vlim[s] from vfree[s] by
+        :meth:`Simulator._limit_sweeps`, recording each impulse for the adjoint."""
         ti.loop_config(serialize=self.serial)
         for e in range(self.n_envs):
+            q, _qd = self._state(s, e)
+            A, B, D = self._blocks_at(q, e)
+            _ab, _aj, Sinv, Dinv = self.sim._solve(A, B, D, ti.Vector.zero(float, 3), ti.Vector.zero(float, N_JOINTS))
             vel = ti.Vector([self.vfree[s, e, i] for i in ti.static(range(N_Q))])
+            vel, imp, side, clamp = self.sim._limit_sweeps(q, vel, B, Sinv, Dinv)
             for n in ti.static(range(2 * N_JOINTS)):
-                self.imp[s, e, n] = 0.0
-                self.side[s, e, n] = 0
-            if ti.static(sim.use_speed or sim.use_limits):
-                q, qd = self._state(s, e)
-                A, B, D = self._blocks_at(q, e)
-                _ab, _aj, Sinv, Dinv = sim._solve(A, B, D, ti.Vector.zero(float, 3), ti.Vector.zero(float, N_JOINTS))
-                ref = sim._limit_velocity(q, vel, B, Sinv, Dinv)
-                vlo, vhi = sim._velocity_bounds(q)
-                for sweep in ti.static(range(2)):
-                    for k in ti.static(range(N_LEGS)):
-                        for i in ti.static(range(2)):
-                            j = ti.static(2 * k + i)
-                            cur = vel[3 + j]
-                            tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
-                            if tgt != cur:
-                                x = sim._joint_response(k, i, B, Sinv, Dinv)
-                                im = (tgt - cur) / x[3 + j]
-                                vel += im * x
-                                self.imp[s, e, sweep * N_JOINTS + j] = im
-                                self.side[s, e, sweep * N_JOINTS + j] = 1 if tgt == vhi[j] else -1
-                for j in ti.static(range(N_JOINTS)):
-                    cl = 0
-                    if vel[3 + j] > vhi[j]:
-                        cl = 1
-                    elif vel[3 + j] < vlo[j]:
-                        cl = -1
-                    self.clamp[s, e, j] = cl
-                vel = ref
+                self.imp[s, e, n] = imp[n]
+                self.side[s, e, n] = side[n]
+            for j in ti.static(range(N_JOINTS)):
+                self.clamp[s, e, j] = clamp[j]
             for i in ti.static(range(N_Q)):
                 self.vlim[s, e, i] = vel[i]
 

@@ -860,14 +860,26 @@ class Simulator:
 
     @ti.func
     def _limit_velocity(self, q, vel, B, Sinv, Dinv):
+        """Joint speed and position limits applied to the velocity ``vel`` at q (see
+        :meth:`_limit_sweeps`)."""
+        vel_out, _imp, _side, _clamp = self._limit_sweeps(q, vel, B, Sinv, Dinv)
+        return vel_out
+
+    @ti.func
+    def _limit_sweeps(self, q, vel, B, Sinv, Dinv):
         """Joint speed and position limits applied to the velocity ``vel`` at q.  Violations
         are removed by impulses along the joint (internal: momentum is kept; inelastic: energy
         can only drop), two projected Gauss-Seidel sweeps, then an exact clamp of the remainder.
-        (Its adjoint is written by hand: ``DiffSimulator._b_limits``.)"""
+        Returns the limited velocity and a record for the adjoint (``DiffSimulator._b_limits``):
+        the impulse of sweep s on joint j at index 8 s + j (16), the bound it hit there (-1 lower,
+        1 upper, 0 none) and the bound the final clamp applied per joint (8)."""
+        imp = ti.Vector.zero(float, 2 * N_JOINTS)
+        side = ti.Vector.zero(ti.i32, 2 * N_JOINTS)
+        clamp = ti.Vector.zero(ti.i32, N_JOINTS)
         if ti.static(self.use_speed or self.use_limits):
             vlo, vhi = self._velocity_bounds(q)
             active = 1
-            for _sweep in ti.static(range(2)):
+            for sweep in ti.static(range(2)):
                 if active:
                     active = 0
                     for k in ti.static(range(N_LEGS)):
@@ -877,11 +889,18 @@ class Simulator:
                             tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
                             if tgt != cur:
                                 x = self._joint_response(k, i, B, Sinv, Dinv)
-                                vel += (tgt - cur) / x[3 + j] * x
+                                im = (tgt - cur) / x[3 + j]
+                                vel += im * x
+                                imp[sweep * N_JOINTS + j] = im
+                                side[sweep * N_JOINTS + j] = 1 if tgt == vhi[j] else -1
                                 active = 1
             for j in ti.static(range(N_JOINTS)):
+                if vel[3 + j] > vhi[j]:
+                    clamp[j] = 1
+                elif vel[3 + j] < vlo[j]:
+                    clamp[j] = -1
                 vel[3 + j] = ti.min(ti.max(vel[3 + j], vlo[j]), vhi[j])
-        return vel
+        return vel, imp, side, clamp
 
     @ti.func
     def _project(self, q, qd, vel, pb, Fext, Text, mtot, Ib):
