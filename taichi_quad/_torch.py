@@ -37,7 +37,7 @@ class _Rollout(torch.autograd.Function):
         return (None,) + tuple(grads)
 
 
-def _as_tensor(x, shape, name):
+def _as_tensor(x, shape):
     if x is None:
         return None
     if not isinstance(x, torch.Tensor):
@@ -46,14 +46,14 @@ def _as_tensor(x, shape, name):
 
 
 def rollout(dsim, q0, qd0=None, targets=None, mass=None, friction=None, kp=None, kd=None):
-    q0 = _as_tensor(q0, (dsim.n_envs, N_Q), "q0")
-    qd0 = torch.zeros_like(q0) if qd0 is None else _as_tensor(qd0, (dsim.n_envs, N_Q), "qd0")
+    q0 = _as_tensor(q0, (dsim.n_envs, N_Q))
+    qd0 = torch.zeros_like(q0) if qd0 is None else _as_tensor(qd0, (dsim.n_envs, N_Q))
     if targets is None:
         targets = q0.detach()[None, :, 3:].expand(dsim.n_ticks, dsim.n_envs, N_Q - 3).clone()
-    targets = _as_tensor(targets, (dsim.n_ticks, dsim.n_envs, N_Q - 3), "targets")
+    targets = _as_tensor(targets, (dsim.n_ticks, dsim.n_envs, N_Q - 3))
     n, j = dsim.n_envs, N_Q - 3
-    mass = _as_tensor(mass, (n,), "mass")
-    friction = _as_tensor(friction, (n,), "friction")
-    kp = _as_tensor(kp, (n, j), "kp")
-    kd = _as_tensor(kd, (n, j), "kd")
+    mass = _as_tensor(mass, (n,))
+    friction = _as_tensor(friction, (n,))
+    kp = _as_tensor(kp, (n, j))
+    kd = _as_tensor(kd, (n, j))
     return _Rollout.apply(dsim, q0, qd0, targets, mass, friction, kp, kd)
