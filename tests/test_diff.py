@@ -152,18 +152,19 @@ def test_torch_front_end_matches_backward(setup):
         q1.sum().backward()
 
 
-def test_touchdown_gradient_is_the_pieces(f64):
+def test_touchdown_gradient_is_the_pieces(setup):
     """Across a touch-down the loss is piecewise smooth.  With a perturbation that keeps the
     touch-down in the same substep, AD matches finite differences; a larger one that moves it
-    shows the jump the gradient ignores (documented in the README)."""
-    ds = tq.DiffSimulator(1, 60)
-    q0 = ds.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.0123, x=0.0)[None]
+    shows the jump the gradient ignores (documented in the README).  Uses env 0 of the module's
+    DiffSimulator (config friction, no push): a new instance would compile every kernel again."""
+    ds = setup["ds"]
+    q0 = np.tile(ds.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.0045, x=0.0), (ds.n_envs, 1))
     out = ds.forward(q0)
     touch = out["contacts"][:, 0].any(-1)
     assert not touch[0] and touch.any(), "the robot should land during the rollout"
     first = int(np.argmax(touch))
     wq = np.zeros_like(out["q"])
-    wq[-1, 0, 1] = 1.0  # loss: final body height
+    wq[-1, 0, 1] = 1.0  # loss: env 0's final body height
     g = ds.backward(wq)["q0"][0, 1]
 
     def final_y(h):
