@@ -15,7 +15,8 @@ gives gradients of rollouts (taichi_quad.diff).
 from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
 from .model import Model
 from .runtime import init
-from .terrain import (Box, CourseConfig, CoursePool, Flat, Gap, Heightfield, Terrain, TerrainBatch, generate_courses, sdf_numpy)
+from .courses import CourseConfig, CoursePool, generate_courses
+from .terrain import Box, Flat, Gap, Heightfield, Terrain, TerrainBatch, sdf_numpy
 
 from . import envs  # noqa: E402,F401  (importing registers the Gymnasium ids)
 from .envs import OBS_LAYOUT, OBS_NAMES, EnvConfig, QuadEnv, QuadVecEnv, RewardConfig  # noqa: E402

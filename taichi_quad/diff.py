@@ -49,11 +49,21 @@ from typing import Optional, Union
 import numpy as np
 import taichi as ti
 
+from . import _checks
+from . import dynamics as dyn
 from .config import N_JOINTS, N_LEGS, N_Q, ModelConfig
-from .sim import Simulator, _cross
+from .dynamics import cross
+from .sim import Simulator
 from .terrain import Terrain, TerrainBatch
 
 _PARAMS = ("mass", "friction", "kp", "kd")
+
+
+@ti.func
+def _add_point_terms(b0, b1, b2, f0, f1, Text, g):
+    """The base-force sums (Qb (3), Fext (2), Text) plus one contact point's stored terms
+    g = (force (2), its torque about the body centre, ...), as new scalars."""
+    return b0 + g[0], b1 + g[1], b2 + g[2], f0 + g[0], f1 + g[1], Text + g[2]
 
 
 @ti.data_oriented
@@ -94,10 +104,12 @@ class DiffSimulator:
         self.dt = cfg.dt
         self.np_float = self.sim.np_float
         self.serial = self.sim.serial
-        ncp = self.n_cp = self.sim.n_cp
-        self.n_lp = self.sim.n_lp
+        self.consts = self.sim.consts  # the stages' compile-time constants (taichi_quad.dynamics)
+        ncp = self.n_cp = self.consts.n_contact_points
+        self.n_lp = self.consts.n_leg_points
+        self.n_bp = self.consts.n_body_points
         self.legs_mass = float(N_LEGS * (cfg.upper_mass + cfg.lower_mass))
-        self.ib_per_kg = float(self.sim.Ib / cfg.body_mass)
+        self.ib_per_kg = float(self.sim.model.body_inertia / cfg.body_mass)
 
         def grad_field(shape, n=None):
             if n is None:
@@ -134,7 +146,7 @@ class DiffSimulator:
         # autodiff of mw = sum(Wb * those entries of M(q, mass))
         self.Wb = ti.field(float, shape=(N, 49))
         self.hip_xy = ti.Vector.field(2, float, shape=N_LEGS)
-        self.hip_xy.from_numpy(np.array(self.sim.hips, dtype=self.np_float))
+        self.hip_xy.from_numpy(np.array(self.consts.hips, dtype=self.np_float))
         self.gcol = ti.field(float, shape=(N, N_JOINTS, N_Q))  # scratch: dL/dx_j
         self.mw = grad_field(N)
         self._grad_fields = (self.q, self.qd, self.anchor, self.fgen, self.tau, self.Qg, self.vfree, self.pb, self.vlim,
@@ -179,8 +191,8 @@ class DiffSimulator:
         (the point touched during substep s).  Raises ``FloatingPointError`` if the state
         becomes non-finite, naming the env and substep."""
         N = self.n_envs
-        q0 = self.sim._rows("q0", q0, N, N_Q)
-        qd0 = np.zeros_like(q0) if qd0 is None else self.sim._rows("qd0", qd0, N, N_Q)
+        q0 = _checks.rows("q0", q0, N, N_Q, self.np_float)
+        qd0 = np.zeros_like(q0) if qd0 is None else _checks.rows("qd0", qd0, N, N_Q, self.np_float)
         if targets is None:
             targets = np.broadcast_to(q0[None, :, 3:], (self.n_ticks, N, N_JOINTS))
         tg = np.asarray(targets, dtype=np.float64)
@@ -315,8 +327,8 @@ class DiffSimulator:
     @ti.func
     def _blocks_at(self, q, e):
         mtot, Ib = self._mass_params(e)
-        K, cs = self.sim._kin(q)
-        A, B, D = self.sim._blocks(K, mtot, Ib)
+        K, cs = dyn.kinematics(self.consts, q)
+        A, B, D = dyn.mass_blocks(self.consts, K, mtot, Ib)
         return A, B, D
 
     @ti.func
@@ -327,16 +339,16 @@ class DiffSimulator:
         q, qd = self._state(s, e)
         th = q[2]
         h = self.hip_xy[k]
-        rh, u1, u2 = self.sim._leg_kin(ti.cos(th), ti.sin(th), th, h[0], h[1], self.q[s, e, 3 + 2 * k],
+        rh, u1, u2 = dyn.leg_kinematics(ti.cos(th), ti.sin(th), th, h[0], h[1], self.q[s, e, 3 + 2 * k],
                                        self.q[s, e, 4 + 2 * k])
-        return self.sim._leg_point_state(rh, u1, u2, self.sim.leg_pts[c - k * self.n_lp], q, qd,
+        return dyn.leg_point_state(self.consts, rh, u1, u2, self.sim.leg_pts[c - k * self.n_lp], q, qd,
                                          self.qd[s, e, 3 + 2 * k], self.qd[s, e, 4 + 2 * k])
 
     @ti.func
     def _body_point_at(self, s, e, b):
         """Body contact point b at substep s: offset r0, position, velocity."""
         q, qd = self._state(s, e)
-        return self.sim._body_contact_point(self.sim.body_pts[b], ti.Vector([ti.cos(q[2]), ti.sin(q[2])]), q, qd)
+        return dyn.body_contact_point(self.sim.body_pts[b], ti.Vector([ti.cos(q[2]), ti.sin(q[2])]), q, qd)
 
     @ti.func
     def _contact_at(self, s, e, c, r0, r1, r2, p, v, mu):
@@ -345,12 +357,12 @@ class DiffSimulator:
         n = self.sn[s, e, c]
         p0 = self.sp[s, e, c]
         d = self.sd[s, e, c] + n[0] * (p[0] - p0[0]) + n[1] * (p[1] - p0[1])
-        F, a = self.sim._contact_law(p, v, d, n, self.anchor[s, e, c], self.was[s, e, c], mu)
+        F, a = dyn.contact_law(self.consts, p, v, d, n, self.anchor[s, e, c], self.was[s, e, c], mu)
         on = self.was[s + 1, e, c] != 0
         fx = ti.select(on, F[0], 0.0)
         fy = ti.select(on, F[1], 0.0)
         Fo = ti.Vector([fx, fy])
-        self.fgen[s, e, c] = ti.Vector([fx, fy, _cross(r0, Fo), _cross(r1, Fo), _cross(r2, Fo)])
+        self.fgen[s, e, c] = ti.Vector([fx, fy, cross(r0, Fo), cross(r1, Fo), cross(r2, Fo)])
         self.anchor[s + 1, e, c] = ti.Vector([ti.select(on, a[0], 0.0), ti.select(on, a[1], 0.0)])
 
     # ------------------------------------------------------------------ forward kernels
@@ -360,7 +372,7 @@ class DiffSimulator:
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             for j in ti.static(range(N_JOINTS)):
-                self.tau[tick, e, j] = self.sim._pd(j, self.target[tick, e, j], q, qd, self.kp[e, j], self.kd[e, j])
+                self.tau[tick, e, j] = dyn.pd_torque(self.consts, j, self.target[tick, e, j], q, qd, self.kp[e, j], self.kd[e, j])
 
     @ti.kernel
     def _k_geom(self, s: ti.i32):
@@ -401,10 +413,10 @@ class DiffSimulator:
     def _k_contact_body(self, s: ti.i32):
         """Body contact forces and anchors of substep s (body friction: the config's)."""
         ti.loop_config(serialize=self.serial)
-        for e, b in ti.ndrange(self.n_envs, self.sim.n_bp):
+        for e, b in ti.ndrange(self.n_envs, self.n_bp):
             r0, p, v = self._body_point_at(s, e, b)
             z = ti.Vector([0.0, 0.0])
-            self._contact_at(s, e, N_LEGS * self.n_lp + b, r0, z, z, p, v, self.sim.mu_body)
+            self._contact_at(s, e, N_LEGS * self.n_lp + b, r0, z, z, p, v, self.consts.body_friction)
 
     @ti.kernel
     def _k_forces(self, s: ti.i32, tick: ti.i32):
@@ -414,47 +426,37 @@ class DiffSimulator:
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             mtot, Ib = self._mass_params(e)
-            K, cs = self.sim._kin(q)
-            Qb0, Fe0, Text = self.sim._base_forces(self.sim.body_force[e], mtot)
-            Qb = [Qb0[0], Qb0[1], Qb0[2]]  # scalar accumulators (see the note in sim.py)
-            Fe = [Fe0[0], Fe0[1]]
+            K, cs = dyn.kinematics(self.consts, q)
+            Qb0, Fe0, Text = dyn.base_forces(self.consts, self.sim.body_force[e], mtot)
+            # scalar accumulators, never a mutated local matrix (see taichi_quad.dynamics)
+            b0, b1, b2, f0, f1 = Qb0[0], Qb0[1], Qb0[2], Fe0[0], Fe0[1]
             Qj = [0.0] * N_JOINTS
             for k in ti.static(range(N_LEGS)):
                 Qa = self.tau[tick, e, 2 * k]
                 Qk = self.tau[tick, e, 2 * k + 1]
                 for link in ti.static(range(2)):
-                    dQb, dT, dQa, dQk = self.sim._link_force(k, link, K, qd)
-                    for i in ti.static(range(3)):
-                        Qb[i] = Qb[i] + dQb[i]
+                    dQb, dT, dQa, dQk = dyn.link_force(self.consts, k, link, K, qd)
+                    b0, b1, b2 = b0 + dQb[0], b1 + dQb[1], b2 + dQb[2]
                     Text = Text + dT
                     Qa = Qa + dQa
                     Qk = Qk + dQk
                 for j in ti.static(range(self.n_lp)):
                     g = self.fgen[s, e, k * self.n_lp + j]
-                    Qb[0] = Qb[0] + g[0]
-                    Qb[1] = Qb[1] + g[1]
-                    Qb[2] = Qb[2] + g[2]
-                    Fe[0] = Fe[0] + g[0]
-                    Fe[1] = Fe[1] + g[1]
-                    Text = Text + g[2]
+                    b0, b1, b2, f0, f1, Text = _add_point_terms(b0, b1, b2, f0, f1, Text, g)
                     Qa = Qa + g[3]
                     Qk = Qk + g[4]
                 Qj[2 * k] = Qa
                 Qj[2 * k + 1] = Qk
-            for j in ti.static(range(self.sim.n_bp)):
+            for j in ti.static(range(self.n_bp)):
                 g = self.fgen[s, e, N_LEGS * self.n_lp + j]
-                Qb[0] = Qb[0] + g[0]
-                Qb[1] = Qb[1] + g[1]
-                Qb[2] = Qb[2] + g[2]
-                Fe[0] = Fe[0] + g[0]
-                Fe[1] = Fe[1] + g[1]
-                Text = Text + g[2]
-            for i in ti.static(range(3)):
-                self.Qg[s, e, i] = Qb[i]
+                b0, b1, b2, f0, f1, Text = _add_point_terms(b0, b1, b2, f0, f1, Text, g)
+            self.Qg[s, e, 0] = b0
+            self.Qg[s, e, 1] = b1
+            self.Qg[s, e, 2] = b2
             for j in ti.static(range(N_JOINTS)):
                 self.Qg[s, e, 3 + j] = Qj[j]
-            self.Qg[s, e, 11] = Fe[0]
-            self.Qg[s, e, 12] = Fe[1]
+            self.Qg[s, e, 11] = f0
+            self.Qg[s, e, 12] = f1
             self.Qg[s, e, 13] = Text
 
     @ti.kernel
@@ -466,7 +468,7 @@ class DiffSimulator:
             A, B, D = self._blocks_at(q, e)
             Qb = ti.Vector([self.Qg[s, e, i] for i in ti.static(range(3))])
             Qj = ti.Vector([self.Qg[s, e, 3 + j] for j in ti.static(range(N_JOINTS))])
-            vel, pb, _Sinv, _Dinv = self.sim._free_velocity(qd, A, B, D, Qb, Qj)
+            vel, pb, _Sinv, _Dinv = dyn.free_velocity(self.consts, qd, A, B, D, Qb, Qj)
             for i in ti.static(range(N_Q)):
                 self.vfree[s, e, i] = vel[i]
                 self.acc[s, e, i] = (vel[i] - qd[i]) / self.dt
@@ -481,9 +483,9 @@ class DiffSimulator:
         for e in range(self.n_envs):
             q, _qd = self._state(s, e)
             A, B, D = self._blocks_at(q, e)
-            _ab, _aj, Sinv, Dinv = self.sim._solve(A, B, D, ti.Vector.zero(float, 3), ti.Vector.zero(float, N_JOINTS))
+            _ab, _aj, Sinv, Dinv = dyn.solve(self.consts, A, B, D, ti.Vector.zero(float, 3), ti.Vector.zero(float, N_JOINTS))
             vel = ti.Vector([self.vfree[s, e, i] for i in ti.static(range(N_Q))])
-            vel, imp, side, clamp = self.sim._limit_sweeps(q, vel, B, Sinv, Dinv)
+            vel, imp, side, clamp = dyn.limit_sweeps(self.consts, q, vel, B, Sinv, Dinv)
             for n in ti.static(range(2 * N_JOINTS)):
                 self.imp[s, e, n] = imp[n]
                 self.side[s, e, n] = side[n]
@@ -502,7 +504,7 @@ class DiffSimulator:
             vel = ti.Vector([self.vlim[s, e, i] for i in ti.static(range(N_Q))])
             pb = ti.Vector([self.pb[s, e, i] for i in ti.static(range(3))])
             Fext = ti.Vector([self.Qg[s, e, 11], self.Qg[s, e, 12]])
-            q1, qd1, _K1, _cs1, _A1, _B1, _D1 = self.sim._project(q, qd, vel, pb, Fext, self.Qg[s, e, 13], mtot, Ib)
+            q1, qd1, _K1, _cs1, _A1, _B1, _D1 = dyn.project(self.consts, q, qd, vel, pb, Fext, self.Qg[s, e, 13], mtot, Ib)
             for i in ti.static(range(N_Q)):
                 self.q[s + 1, e, i] = q1[i]
                 self.qd[s + 1, e, i] = qd1[i]
@@ -531,18 +533,18 @@ class DiffSimulator:
     @ti.func
     def _bound_slopes(self, q):
         """d(lo_j)/dq_j and d(hi_j)/dq_j of :meth:`Simulator._velocity_bounds` (8 each)."""
-        sim = self.sim
+        P = self.consts
         dlo = ti.Vector.zero(float, N_JOINTS)
         dhi = ti.Vector.zero(float, N_JOINTS)
-        if ti.static(sim.use_limits):
+        if ti.static(P.joint_limits):
             for j in ti.static(range(N_JOINTS)):
-                h = (sim.q_hi[j] - q[3 + j]) / self.dt
-                l = (sim.q_lo[j] - q[3 + j]) / self.dt
+                h = (P.joint_upper[j] - q[3 + j]) / self.dt
+                l = (P.joint_lower[j] - q[3 + j]) / self.dt
                 hi_ok = h > 0.0
                 lo_ok = l < 0.0
-                if ti.static(sim.use_speed):
-                    hi_ok = hi_ok and h < sim.v_max[j]
-                    lo_ok = lo_ok and l > -sim.v_max[j]
+                if ti.static(P.speed_limits):
+                    hi_ok = hi_ok and h < P.joint_speed_limit[j]
+                    lo_ok = lo_ok and l > -P.joint_speed_limit[j]
                 if hi_ok:
                     dhi[j] = -1.0 / self.dt
                 if lo_ok:
@@ -570,7 +572,7 @@ class DiffSimulator:
     @ti.func
     def _minv(self, A, B, D, r):
         """M^-1 r (11) with the forward solver."""
-        ab, aj, _S, _D = self.sim._solve(A, B, D, ti.Vector([r[0], r[1], r[2]]),
+        ab, aj, _S, _D = dyn.solve(self.consts, A, B, D, ti.Vector([r[0], r[1], r[2]]),
                                          ti.Vector([r[3 + j] for j in ti.static(range(N_JOINTS))]))
         return ti.Vector([ab[0], ab[1], ab[2]] + [aj[j] for j in ti.static(range(N_JOINTS))])
 
@@ -579,14 +581,13 @@ class DiffSimulator:
         """Adjoint of the limit sweeps (impulses v += imp_n x_j, imp_n = (bound - v_j) / x_jj,
         x_j = M^-1 e_j, then a clamp): vlim.grad[s] -> vfree.grad[s], q.grad[s] (through the
         position-limit bounds) and dL/dM = -sum_j (M^-1 g_j) x_j^T."""
-        sim = self.sim
         ti.loop_config(serialize=self.serial)
         for e in range(self.n_envs):
             for i in range(49):
                 self.Wb[e, i] = 0.0
             for p, i in ti.ndrange(N_JOINTS, N_Q):
                 self.gcol[e, p, i] = 0.0
-            if ti.static(not (sim.use_speed or sim.use_limits)):
+            if ti.static(not (self.consts.speed_limits or self.consts.joint_limits)):
                 for i in ti.static(range(N_Q)):
                     self.vfree.grad[s, e, i] += self.vlim.grad[s, e, i]
             else:
@@ -629,14 +630,13 @@ class DiffSimulator:
     def _b_free(self, s: ti.i32):
         """Adjoint of :meth:`Simulator._free_velocity` (vel = qd + dt M^-1 Q, pb = (M qd)[:3]):
         lambda = M^-1 (dt dL/dvel) -> dL/dQ; dL/dM += -lambda a^T + [dL/dpb qd^T; 0]."""
-        sim = self.sim
         ti.loop_config(serialize=self.serial)
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             A, B, D = self._blocks_at(q, e)
             vb = ti.Vector([self.vfree.grad[s, e, i] for i in ti.static(range(N_Q))])
             pbb = ti.Vector([self.pb.grad[s, e, i] for i in ti.static(range(3))])
-            lb, lj, _S, _D = sim._solve(A, B, D, self.dt * ti.Vector([vb[0], vb[1], vb[2]]),
+            lb, lj, _S, _D = dyn.solve(self.consts, A, B, D, self.dt * ti.Vector([vb[0], vb[1], vb[2]]),
                                         self.dt * ti.Vector([vb[3 + j] for j in ti.static(range(N_JOINTS))]))
             lam = ti.Vector([lb[0], lb[1], lb[2]] + [lj[j] for j in ti.static(range(N_JOINTS))])
             for i in ti.static(range(N_Q)):

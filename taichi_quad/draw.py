@@ -2,6 +2,7 @@
 analysis and figures; the env's fast renderer lives elsewhere)."""
 import numpy as np
 
+from .lidar import ray_endpoints
 from .model import Model
 from .terrain import GAP_TOP, Terrain
 
@@ -44,15 +45,8 @@ def draw_scene(ax, terrain: Terrain, model: Model, q=None, lidar=None, lidar_con
         q = np.asarray(q, dtype=float)
         fk = model.forward_kinematics(q)
         if lidar is not None and lidar_config is not None:
-            lc = lidar_config
-            th = q[2] if lc.body_frame else 0.0
-            c, s = np.cos(th), np.sin(th)
-            o = q[:2] + (np.array([c * lc.origin[0] - s * lc.origin[1], s * lc.origin[0] + c * lc.origin[1]])
-                         if lc.body_frame else np.array(lc.origin))
-            ang = lc.angles_rad + th
-            d = np.asarray(lidar) * lc.max_range
-            for a, dist, frac in zip(ang, d, lidar):
-                end = o + dist * np.array([np.cos(a), np.sin(a)])
+            o, ends = ray_endpoints(q, lidar, lidar_config)
+            for end, frac in zip(ends, lidar):
                 ax.plot([o[0], end[0]], [o[1], end[1]], color="tab:red" if frac < 1 else "0.7", lw=0.6,
                         alpha=0.8 * alpha, zorder=4)
         body = np.vstack([fk["body_corners"][0], fk["body_corners"][0][:1]])

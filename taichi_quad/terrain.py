@@ -11,8 +11,10 @@ The solid is ``(heightfield minus gaps) union boxes``:
 The SDF is negative inside the solid.  The heightfield part is the usual first-order
 distance ``(y - h(x)) / sqrt(1 + h'(x)^2)`` (exact for straight pieces); CSG with min/max
 gives a distance bound near corners, which is all that contacts and sphere tracing need.
-The same SDF (one Taichi function, :meth:`TerrainField.sdf`) serves contacts and LiDAR;
-:func:`sdf_numpy` is a NumPy twin for tests, plots and rendering.
+The same SDF (one Taichi function, :meth:`taichi_quad.terrain_field.TerrainField.sdf`) serves
+contacts and LiDAR; :func:`sdf_numpy` here is its NumPy twin for tests, plots and rendering.
+This module is NumPy only: the description of terrains.  The random courses of the paper are
+in :mod:`taichi_quad.courses`, the on-device field in :mod:`taichi_quad.terrain_field`.
 
 Build a custom terrain from arrays (``Terrain(heights=..., x0=..., dx=..., boxes=...,
 gaps=...)``) or from a list of primitives (:meth:`Terrain.from_primitives`), batch several
@@ -23,11 +25,6 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence, Union
 
 import numpy as np
-
-try:  # Taichi is only needed for the on-device field
-    import taichi as ti
-except ImportError:  # pragma: no cover
-    ti = None
 
 GAP_TOP = 1.0e3  # m, a gap's removal box reaches this far above its floor
 
@@ -205,90 +202,6 @@ class TerrainBatch:
         )
 
 
-# ----------------------------------------------------------------------
-# Course generator (paper section 4.2)
-# ----------------------------------------------------------------------
-@dataclass
-class CourseConfig:
-    """The paper's course: ~93 m, flat start pad, rough or flat ground, 5 evenly spaced
-    obstacles, each a gap or a stump of random size.  Sizes are our choice (paper silent)."""
-
-    rough: bool = True
-    length: float = 200 * 14 / 30  # m, BipedalWalker: 200 steps of 14/30 m = 93.3 m
-    dx: float = 14 / 30  # m, heightfield spacing (BipedalWalker's TERRAIN_STEP)
-    start_pad: float = 18.0  # m of flat ground at the start
-    tail: float = 30.0  # m of flat ground after the end (so success is not a cliff)
-    lead: float = 10.0  # m of flat ground before x = 0
-    roughness: float = 1.0  # x BipedalWalker's random-walk amplitude (1/30 m per step)
-    n_obstacles: int = 5
-    first_obstacle: float = 26.0  # m, centre of the first obstacle
-    last_obstacle: float = 86.0  # m, centre of the last obstacle
-    p_gap: float = 0.5  # probability that an obstacle is a gap (else a stump)
-    gap_width: tuple = (1.5, 4.0)  # m
-    gap_depth: float = 8.0  # m, deeper than a leg: a robot in a pit falls
-    stump_height: tuple = (0.5, 2.0)  # m above the local ground
-    stump_width: tuple = (1.0, 3.0)  # m
-    flat_margin: float = 1.5  # m of level ground on each side of an obstacle
-
-    @property
-    def n_samples(self) -> int:
-        return int(np.ceil((self.lead + self.length + self.tail) / self.dx)) + 1
-
-    @property
-    def obstacle_centres(self) -> np.ndarray:
-        if self.n_obstacles == 1:
-            return np.array([self.first_obstacle])
-        return np.linspace(self.first_obstacle, self.last_obstacle, self.n_obstacles)
-
-
-def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = CourseConfig()) -> TerrainBatch:
-    """``n`` independent random courses, vectorised over envs."""
-    if n < 0:
-        raise ValueError(f"n: must be >= 0, got {n}")
-    ns = cfg.n_samples
-    xs = -cfg.lead + cfg.dx * np.arange(ns)
-    heights = np.zeros((n, ns))
-    if cfg.rough and cfg.roughness > 0:
-        # BipedalWalker's smooth random walk, one per env, with its 0.8 velocity damping and
-        # its 0.01 restoring drift towards the base height.
-        y = np.zeros(n)
-        vel = np.zeros(n)
-        noise = rng.uniform(-1.0, 1.0, size=(ns, n)) * cfg.roughness / 30.0
-        for i in range(ns):
-            if cfg.start_pad < xs[i] < cfg.length + cfg.tail * 0.5:
-                vel = 0.8 * vel + 0.01 * cfg.roughness * np.sign(-y) + noise[i]
-                y = y + vel
-            heights[:, i] = y
-    centres = cfg.obstacle_centres
-    k = len(centres)
-    is_gap = rng.uniform(size=(n, k)) < cfg.p_gap
-    gw = rng.uniform(*cfg.gap_width, size=(n, k))
-    sh = rng.uniform(*cfg.stump_height, size=(n, k))
-    sw = rng.uniform(*cfg.stump_width, size=(n, k))
-    boxes = np.zeros((n, max(k, 1), 4))
-    gaps = np.zeros((n, max(k, 1), 3))
-    n_boxes = np.zeros(n, dtype=np.int32)
-    n_gaps = np.zeros(n, dtype=np.int32)
-    for j, c in enumerate(centres):
-        half = np.where(is_gap[:, j], gw[:, j], sw[:, j]) / 2
-        # level the ground around the obstacle so its size means what it says
-        lo, hi = c - half - cfg.flat_margin, c + half + cfg.flat_margin
-        sel = (xs >= lo[:, None]) & (xs <= hi[:, None])
-        ic = np.clip(np.searchsorted(xs, c), 0, ns - 1)
-        level = heights[:, ic].copy()
-        heights = np.where(sel, level[:, None], heights)
-        g = np.nonzero(is_gap[:, j])[0]
-        gaps[g, n_gaps[g]] = np.stack([c - half[g], c + half[g], level[g] - cfg.gap_depth], -1)
-        n_gaps[g] += 1
-        b = np.nonzero(~is_gap[:, j])[0]
-        boxes[b, n_boxes[b]] = np.stack([c - half[b], c + half[b], level[b] - 2.0, level[b] + sh[b, j]], -1)
-        n_boxes[b] += 1
-    return TerrainBatch(
-        heights=heights, x0=np.full(n, -cfg.lead), dx=np.full(n, cfg.dx), boxes=boxes, n_boxes=n_boxes,
-        gaps=gaps, n_gaps=n_gaps, end_x=np.full(n, cfg.length),
-    )
-
-
 def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
     """For each sample i of each row, the highest solid point within x_i +- (halfwidth + dx):
     heightfield samples and box tops (gaps only remove material).  Shapes (n, n_samples)."""
@@ -307,30 +220,6 @@ def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
         near = live & (xs + reach >= boxes[:, b, 0:1]) & (xs - reach <= boxes[:, b, 1:2])
         out = np.where(near, np.maximum(out, boxes[:, b, 3:4]), out)
     return out + 1e-6
-
-
-class CoursePool:
-    """Fresh random courses handed out without generation cost per reset: courses are
-    generated ``size`` at a time (vectorised) and each one is used once."""
-
-    def __init__(self, rng: np.random.Generator, cfg: "CourseConfig" = None, size: int = 256):
-        self.rng = rng
-        self.cfg = cfg if cfg is not None else CourseConfig()
-        self.size = int(size)
-        self._batch = None
-        self._next = 0
-
-    def take(self, k: int) -> "TerrainBatch":
-        parts = []
-        while k > 0:
-            if self._batch is None or self._next >= self._batch.n:
-                self._batch = generate_courses(max(self.size, k), self.rng, self.cfg)
-                self._next = 0
-            m = min(k, self._batch.n - self._next)
-            parts.append(self._batch.rows(slice(self._next, self._next + m)))
-            self._next += m
-            k -= m
-        return parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
 
 
 # ----------------------------------------------------------------------
@@ -374,165 +263,3 @@ def sdf_numpy(terrain: Terrain, points):
     ex, ey = np.array([eps, 0.0]), np.array([0.0, eps])
     n = np.stack([(d_of(p + ex) - d_of(p - ex)) / (2 * eps), (d_of(p + ey) - d_of(p - ey)) / (2 * eps)], -1)
     return d, n
-
-
-# ----------------------------------------------------------------------
-# Taichi side
-# ----------------------------------------------------------------------
-if ti is not None:
-
-    @ti.data_oriented
-    class TerrainField:
-        """Per-env terrain on the device, shapes (n_envs, ...), with the SDF as a ``ti.func``."""
-
-        def __init__(self, n_envs: int, n_samples: int, max_boxes: int, max_gaps: int,
-                     bound_halfwidth: float = 10.0):
-            """``bound_halfwidth``: :meth:`height_bound` at x bounds the solid's height over
-            [x - bound_halfwidth, x + bound_halfwidth] (m)."""
-            if n_samples < 2:
-                raise ValueError("n_samples: need at least 2 heightfield samples")
-            self.n_envs = n_envs
-            self.n_samples = n_samples
-            self.max_boxes = max(1, max_boxes)
-            self.max_gaps = max(1, max_gaps)
-            self.h = ti.field(float, shape=(n_envs, n_samples))
-            self.x0 = ti.field(float, shape=n_envs)
-            self.dx = ti.field(float, shape=n_envs)
-            self.boxes = ti.Vector.field(4, float, shape=(n_envs, self.max_boxes))
-            self.n_boxes = ti.field(ti.i32, shape=n_envs)
-            self.gaps = ti.Vector.field(3, float, shape=(n_envs, self.max_gaps))
-            self.n_gaps = ti.field(ti.i32, shape=n_envs)
-            self.end_x = ti.field(float, shape=n_envs)
-            self.hbound = ti.field(float, shape=(n_envs, n_samples))
-            self.bound_halfwidth = float(bound_halfwidth)
-            self.dx.fill(1.0)
-
-        def capacity_error(self, batch: TerrainBatch) -> Optional[str]:
-            if batch.heights.shape[1] > self.n_samples:
-                return f"{batch.heights.shape[1]} heightfield samples > capacity {self.n_samples}"
-            if int(batch.n_boxes.max(initial=0)) > self.max_boxes:
-                return f"{int(batch.n_boxes.max())} boxes > capacity {self.max_boxes}"
-            if int(batch.n_gaps.max(initial=0)) > self.max_gaps:
-                return f"{int(batch.n_gaps.max())} gaps > capacity {self.max_gaps}"
-            return None
-
-        def write(self, env_ids: np.ndarray, batch: TerrainBatch):
-            """Write ``batch`` (one row per id) into the envs ``env_ids``."""
-            err = self.capacity_error(batch)
-            if err:
-                raise ValueError(f"set_terrain: {err}")
-            n = len(env_ids)
-            if batch.n != n:
-                raise ValueError(f"set_terrain: {batch.n} terrains for {n} env ids")
-            h = np.empty((n, self.n_samples))
-            h[:, : batch.heights.shape[1]] = batch.heights
-            h[:, batch.heights.shape[1]:] = batch.heights[:, -1:]
-            boxes = np.zeros((n, self.max_boxes, 4))
-            boxes[:, : batch.boxes.shape[1]] = batch.boxes[:, : self.max_boxes]
-            gaps = np.zeros((n, self.max_gaps, 3))
-            gaps[:, : batch.gaps.shape[1]] = batch.gaps[:, : self.max_gaps]
-            end = np.where(np.isfinite(batch.end_x), batch.end_x, 1e30)
-            hb = height_bounds(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64), boxes,
-                               batch.n_boxes, self.bound_halfwidth)
-            f = np.float64 if self.h.dtype == ti.f64 else np.float32
-            self._write(
-                np.ascontiguousarray(env_ids, dtype=np.int32), h.astype(f), np.asarray(batch.x0, f),
-                np.asarray(batch.dx, f), boxes.astype(f), batch.n_boxes.astype(np.int32), gaps.astype(f),
-                batch.n_gaps.astype(np.int32), end.astype(f), hb.astype(f),
-            )
-
-        @ti.kernel
-        def _write(self, ids: ti.types.ndarray(), h: ti.types.ndarray(), x0: ti.types.ndarray(),
-                   dx: ti.types.ndarray(), boxes: ti.types.ndarray(), nb: ti.types.ndarray(),
-                   gaps: ti.types.ndarray(), ng: ti.types.ndarray(), end: ti.types.ndarray(),
-                   hb: ti.types.ndarray()):
-            ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
-            for r in range(ids.shape[0]):
-                e = ids[r]
-                for i in range(self.n_samples):
-                    self.h[e, i] = h[r, i]
-                    self.hbound[e, i] = hb[r, i]
-                self.x0[e] = x0[r]
-                self.dx[e] = dx[r]
-                for b in range(self.max_boxes):
-                    self.boxes[e, b] = ti.Vector([boxes[r, b, 0], boxes[r, b, 1], boxes[r, b, 2], boxes[r, b, 3]])
-                for g in range(self.max_gaps):
-                    self.gaps[e, g] = ti.Vector([gaps[r, g, 0], gaps[r, g, 1], gaps[r, g, 2]])
-                self.n_boxes[e] = nb[r]
-                self.n_gaps[e] = ng[r]
-                self.end_x[e] = end[r]
-
-        @ti.func
-        def ground(self, e, x):
-            """Heightfield height and slope at x for env e."""
-            u = (x - self.x0[e]) / self.dx[e]
-            i = ti.min(ti.max(ti.floor(u, ti.i32), 0), self.n_samples - 2)
-            t = ti.min(ti.max(u - i, 0.0), 1.0)
-            h0 = self.h[e, i]
-            h1 = self.h[e, i + 1]
-            slope = (h1 - h0) / self.dx[e]
-            if u < 0.0 or u > self.n_samples - 1:
-                slope = 0.0
-            return h0 + t * (h1 - h0), slope
-
-        @ti.func
-        def height_bound(self, e, x):
-            """An upper bound of the solid's height within bound_halfwidth of x (+inf off the
-            heightfield's range)."""
-            u = (x - self.x0[e]) / self.dx[e]
-            b = 1.0e30
-            if u >= 0.0 and u <= self.n_samples - 1:
-                b = self.hbound[e, ti.cast(u + 0.5, ti.i32)]
-            return b
-
-        @ti.func
-        def sdf(self, e, p):
-            """Signed distance (negative inside) and outward unit normal at point p of env e."""
-            h, slope = self.ground(e, p[0])
-            inv = 1.0 / ti.sqrt(1.0 + slope * slope)
-            d = (p[1] - h) * inv
-            n = ti.Vector([-slope * inv, inv])
-            for g in range(self.n_gaps[e]):
-                gp = self.gaps[e, g]
-                # a gap |x|-distance dx_out away from p can only win when -d > dx_out
-                dx_out = ti.max(gp[0] - p[0], p[0] - gp[1])
-                if dx_out < -d:
-                    dg, ngp = rect_sdf(p, ti.Vector([gp[0], gp[2]]), ti.Vector([gp[1], gp[2] + GAP_TOP]))
-                    if -dg > d:
-                        d = -dg
-                        n = -ngp
-            for b in range(self.n_boxes[e]):
-                bx = self.boxes[e, b]
-                # a box at x-distance dx_out (>= its distance) can only win when dx_out < d
-                dx_out = ti.max(bx[0] - p[0], p[0] - bx[1])
-                if dx_out < d:
-                    db, nb = rect_sdf(p, ti.Vector([bx[0], bx[2]]), ti.Vector([bx[1], bx[3]]))
-                    if db < d:
-                        d = db
-                        n = nb
-            return d, n
-
-    @ti.func
-    def rect_sdf(p, lo, hi):
-        """Exact signed distance of point p to the rectangle [lo, hi] and its gradient."""
-        c = 0.5 * (lo + hi)
-        hs = 0.5 * (hi - lo)
-        rel = p - c
-        sx = 1.0 if rel[0] >= 0 else -1.0
-        sy = 1.0 if rel[1] >= 0 else -1.0
-        qx = ti.abs(rel[0]) - hs[0]
-        qy = ti.abs(rel[1]) - hs[1]
-        d = 0.0
-        n = ti.Vector([0.0, 1.0])
-        if qx > 0 or qy > 0:
-            ox = ti.max(qx, 0.0)
-            oy = ti.max(qy, 0.0)
-            d = ti.sqrt(ox * ox + oy * oy)
-            n = ti.Vector([sx * ox, sy * oy]) / ti.max(d, 1e-12)
-        elif qx > qy:
-            d = qx
-            n = ti.Vector([sx, 0.0])
-        else:
-            d = qy
-            n = ti.Vector([0.0, sy])
-        return d, n

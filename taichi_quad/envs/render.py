@@ -2,6 +2,7 @@
 import numpy as np
 
 from ..config import LidarConfig
+from ..lidar import ray_endpoints
 from ..model import Model
 from ..terrain import Terrain
 
@@ -110,16 +111,11 @@ class Renderer:
         img[r0:r1, c0:c1][inside] = color
 
     def _rays(self, img, q, lidar, lc, to_px):
-        th = q[2] if lc.body_frame else 0.0
-        c, s = np.cos(th), np.sin(th)
-        o = q[:2] + (np.array([c * lc.origin[0] - s * lc.origin[1], s * lc.origin[0] + c * lc.origin[1]])
-                     if lc.body_frame else np.array(lc.origin))
-        ang = lc.angles_rad + th
-        dist = lidar * lc.max_range
+        o, ends = ray_endpoints(q, lidar, lc)
         n = max(2, int(lc.max_range * self.ppm))
         t = np.linspace(0.0, 1.0, n)
-        for a, dd, frac in zip(ang, dist, lidar):
-            px = to_px(o[:, None] + np.outer([np.cos(a), np.sin(a)], t * dd))
+        for end, frac in zip(ends, lidar):
+            px = to_px(o[:, None] + np.outer(end - o, t))
             cols = px[0].astype(int)
             rows = px[1].astype(int)
             ok = (cols >= 0) & (cols < self.w) & (rows >= 0) & (rows < self.h)

@@ -36,7 +36,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, LidarConfig, ModelConfig
-from ..terrain import CourseConfig, CoursePool, TerrainBatch
+from ..courses import CourseConfig, CoursePool
+from ..terrain import TerrainBatch
 from .layout import OBS_DIM, OBS_LAYOUT
 from .render import Renderer
 from .rewards import RewardConfig, make_reward, reward_terms, total
