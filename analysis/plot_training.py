@@ -11,60 +11,15 @@ and fall rate of the episodes finished in the recent window, all against env ste
 wall-clock).  150 dpi PNG.
 """
 import argparse
-import csv
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from taichi_quad.analysis.training import load_log, smooth
+
 ROOT = Path(__file__).resolve().parents[1]
 DPI = 150
-
-
-def load_log(path) -> dict:
-    """Columns of a run's per-iteration log as float arrays (missing values NaN)."""
-    p = Path(path)
-    if p.is_dir():
-        cand = [p / "metrics.jsonl", p / "train.csv"]
-        p = next((c for c in cand if c.exists()), None)
-        if p is None:
-            raise SystemExit(f"error: {path} holds neither metrics.jsonl nor train.csv")
-    if not p.exists():
-        raise SystemExit(f"error: {p} does not exist")
-    if p.suffix == ".jsonl":
-        rows = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
-    else:
-        rows = list(csv.DictReader(open(p)))
-    if not rows:
-        raise SystemExit(f"error: {p} is empty")
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    out = {}
-    for k in keys:
-        vals = []
-        for r in rows:
-            v = r.get(k)
-            try:
-                vals.append(float(v) if v not in (None, "") else np.nan)
-            except (TypeError, ValueError):
-                vals.append(np.nan)
-        out[k] = np.array(vals)
-    name = p.parent.name
-    out["_name"] = name
-    return out
-
-
-def smooth(y, w):
-    """Moving average, min and max over a trailing window of ``w`` points (NaNs skipped)."""
-    y = np.asarray(y, float)
-    n = len(y)
-    mean, lo, hi = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
-    for i in range(n):
-        seg = y[max(0, i - w + 1): i + 1]
-        seg = seg[np.isfinite(seg)]
-        if len(seg):
-            mean[i], lo[i], hi[i] = seg.mean(), seg.min(), seg.max()
-    return mean, lo, hi
 
 
 def plot(logs, out, x="steps", window=10):

@@ -3,29 +3,23 @@ T-substep rollout, side by side in one process.
 
     python bench/diff_rollout.py [--substeps 1000] [--envs 1 8] [--out bench/results/diff_rollout.json]
 """
-import argparse
 import json
-import platform
 import resource
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
+import taichi_quad as tq
+from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = bench_parser(__doc__, "bench/results/diff_rollout.json")
     ap.add_argument("--substeps", type=int, default=1000)
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default="bench/results/diff_rollout.json")
     args = ap.parse_args()
-    tq.init(args.arch, fp64=True, offline_cache=False)  # a cold compile: no kernel cache
+    head = bench_start(args, fp64=True, offline_cache=False)  # a cold compile: no kernel cache
     rows = []
     for i, n in enumerate(args.envs):
         ds = tq.DiffSimulator(n, args.substeps)
@@ -52,10 +46,7 @@ def main():
                    contacts=int(out["contacts"].any(-1).sum()), note="first row includes the kernels' compile" if i == 0 else "")
         rows.append(row)
         print(json.dumps(row), flush=True)
-    res = dict(machine=f"{platform.processor() or platform.machine()}, {platform.system()}, arch={args.arch}, fp64",
-               rows=rows)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1))
+    write_json(args.out, dict(head, precision="fp64", rows=rows))
     print(f"wrote {args.out}")
 
 

@@ -7,17 +7,14 @@ Also: frames/s of the rgb_array renderer at 600x400.
 
     python bench/env_throughput.py [--envs 512] [--seconds 5] [--out bench/results/env_throughput.json]
 """
-import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
-from sim_throughput import git_commit, machine  # noqa: E402
+import taichi_quad as tq
+from taichi_quad.config import N_JOINTS
+from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
 def timed(fn, seconds):
@@ -31,29 +28,27 @@ def timed(fn, seconds):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = bench_parser(__doc__, "bench/results/env_throughput.json")
     ap.add_argument("--envs", type=int, default=512)
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--out", default="bench/results/env_throughput.json")
     args = ap.parse_args()
-    tq.init(args.arch)
+    res = bench_start(args)
     n = args.envs
     rng = np.random.default_rng(0)
     env = tq.QuadVecEnv(num_envs=n)
     env.reset(seed=0)
     for _ in range(125):  # 5 s simulated warm-up to a steady mix of episodes
-        env.step(rng.uniform(-1, 1, (n, 8)).astype(np.float32))
-    res = dict(machine=machine(), arch=args.arch, commit=git_commit(), n_envs=n)
+        env.step(rng.uniform(-1, 1, (n, N_JOINTS)).astype(np.float32))
+    res["n_envs"] = n
     sim = env.sim  # same simulator, same states
     lo, hi = env.joint_lo, env.joint_hi
 
     def raw():
-        sim.step(rng.uniform(lo, hi, (n, 8)))
+        sim.step(rng.uniform(lo, hi, (n, N_JOINTS)))
         sim.lidar()
 
     def api():
-        env.step(rng.uniform(-1, 1, (n, 8)).astype(np.float32))
+        env.step(rng.uniform(-1, 1, (n, N_JOINTS)).astype(np.float32))
 
     rows = {}
     for _ in range(2):  # interleave to share the machine's noise
@@ -65,11 +60,10 @@ def main():
     res["env_overhead"] = res["raw_steps_per_s"] / res["env_steps_per_s"] - 1
     r1 = tq.QuadVecEnv(num_envs=1, render_mode="rgb_array")
     r1.reset(seed=0)
-    r1.step(np.zeros((1, 8), np.float32))
+    r1.step(np.zeros((1, N_JOINTS), np.float32))
     k, el = timed(r1.render, 2.0)
     res["render_fps_600x400"] = k / el
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1))
+    write_json(args.out, res)
     print(json.dumps(res, indent=1))
     print(f"\n| N | raw sim steps/s | env API steps/s | env overhead | render fps 600x400 |\n|---:|---:|---:|---:|---:|\n"
           f"| {n} | {res['raw_steps_per_s']:,.0f} | {res['env_steps_per_s']:,.0f} | {100 * res['env_overhead']:.0f} % | "

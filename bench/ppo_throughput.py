@@ -14,17 +14,15 @@ installed: ``pip install rsl-rl-lib==5.5.1``.
 import argparse
 import json
 import os
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "rl"))
-sys.path.insert(0, str(ROOT / "bench"))
-import ppo  # noqa: E402
-from sim_throughput import git_commit, machine  # noqa: E402
+from taichi_quad.provenance import provenance, write_json
+from taichi_quad.rl.config import preset_config
+from taichi_quad.rl.env import env_kwargs
+from taichi_quad.rl.runner import Trainer
 
 
 def main():
@@ -33,13 +31,12 @@ def main():
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--out", default="bench/results/ppo_throughput.json")
     args = ap.parse_args()
-    res = dict(machine=machine(), commit=git_commit(), envs=args.envs, presets={})
+    res = dict(provenance(), envs=args.envs, presets={})
     for preset in ("parallel", "paper"):
-        kw = dict(ppo.PRESETS[preset])
-        cfg = ppo.PPOConfig(**{**kw, "preset": preset, "envs": args.envs, "progress": False, "checkpoint_every": 10**6})
+        cfg = preset_config(preset, envs=args.envs, progress=False, checkpoint_every=10**6)
         cfg.total_steps = cfg.steps_per_env * cfg.envs * args.iterations
         with tempfile.TemporaryDirectory() as d:
-            tr = ppo.Trainer(cfg)
+            tr = Trainer(cfg)
             tr.train(Path(d) / "run")
             rows = [json.loads(l) for l in (Path(d) / "run" / "metrics.jsonl").read_text().splitlines()][1:]  # skip compile
         per_iter = cfg.steps_per_env * cfg.envs
@@ -60,8 +57,8 @@ def main():
         from importlib.metadata import version
 
         torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # as our Trainer
-        cfg = ppo.PPOConfig(envs=args.envs)
-        env = tq.QuadVecEnv(num_envs=args.envs, **ppo.quad_env_kwargs(cfg))
+        cfg = preset_config("parallel", envs=args.envs)
+        env = tq.QuadVecEnv(num_envs=args.envs, **env_kwargs(cfg))
         times = rsl_rl_adapter.run_iterations(env, cfg, args.iterations)[1:]
         per_iter = cfg.steps_per_env * cfg.envs
         c = float(np.mean([t[0] for t in times]))
@@ -69,8 +66,7 @@ def main():
         res["presets"][f"rsl_rl {version('rsl-rl-lib')} (parallel settings)"] = dict(
             samples_per_iteration=per_iter, collect_s=c, update_s=u, samples_per_s=per_iter / (c + u),
             collect_samples_per_s=per_iter / c, sgd_steps_per_iteration=cfg.epochs * cfg.minibatches)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1))
+    write_json(args.out, res)
     print("\n| preset | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")
     print("|---|---:|---:|---:|---:|---:|")
     for k, r in res["presets"].items():

@@ -12,26 +12,21 @@ discounted (gamma 0.99) return of living at that rate compared with P_fall = -30
 
     python bench/reward_scales.py [--out bench/results/reward_scales.json]
 """
-import argparse
-import json
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
-from taichi_quad.envs.rewards import RewardConfig, reward_terms  # noqa: E402
+import taichi_quad as tq
+from taichi_quad.config import N_JOINTS
+from taichi_quad.envs.rewards import RewardConfig, reward_terms
+from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
 def behaviour_actions(kind, env, rng, t, prev):
     n = env.num_envs
-    lo, hi = env.joint_lo, env.joint_hi
-    stance = 2 * (env.stance[3:] - lo) / (hi - lo) - 1
+    stance = env.stance_action
     if kind == "random":
-        return rng.uniform(-1, 1, (n, 8))
+        return rng.uniform(-1, 1, (n, N_JOINTS))
     if kind == "smooth":
-        return np.clip(0.9 * prev + 0.1 * rng.uniform(-1, 1, (n, 8)) * 4.0, -1, 1)
+        return np.clip(0.9 * prev + 0.1 * rng.uniform(-1, 1, (n, N_JOINTS)) * 4.0, -1, 1)
     if kind == "gait":
         phase = 2 * np.pi * 2.0 * t * env.sim.config.step_dt
         front = np.array([1, 0, 1, 0, 0, 0, 0, 0], bool)
@@ -44,13 +39,11 @@ def behaviour_actions(kind, env, rng, t, prev):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = bench_parser(__doc__, "bench/results/reward_scales.json")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--envs", type=int, default=64)
-    ap.add_argument("--out", default="bench/results/reward_scales.json")
     args = ap.parse_args()
-    tq.init(args.arch)
+    head = bench_start(args)
     env = tq.QuadVecEnv(num_envs=args.envs, reward=RewardConfig.paper())
     literal = RewardConfig.paper(mode="drs")
     default = RewardConfig(mode="drs")
@@ -58,7 +51,7 @@ def main():
     for kind in ("random", "smooth", "gait", "stand"):
         rng = np.random.default_rng(0)
         env.reset(seed=0)
-        prev = np.zeros((args.envs, 8))
+        prev = np.zeros((args.envs, N_JOINTS))
         acc = {"velocity": [], "torque": [], "joint_acc[step]": [], "joint_acc[substep]": [], "vx": [],
                "default_total": [], "literal_total": []}
         falls = 0
@@ -66,7 +59,7 @@ def main():
         for t in range(args.steps):
             a = behaviour_actions(kind, env, rng, t, prev)
             prev = a
-            x0 = env._q[:, 0].copy()
+            x0 = env.state()["q"][:, 0]
             _, _, term, trunc, info = env.step(a)
             sim = env.sim
             alive = ~(info["fell"] | info["blowup"])
@@ -95,8 +88,7 @@ def main():
             row[k] = dict(mean=float(v.mean()), p1=float(np.percentile(v, 1)), p99=float(np.percentile(v, 99)))
         rows.append(row)
         print(kind, {k: round(v["mean"], 3) if isinstance(v, dict) else v for k, v in row.items()}, flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(dict(rows=rows, steps=args.steps, envs=args.envs), indent=1))
+    write_json(args.out, dict(head, rows=rows, steps=args.steps, envs=args.envs))
     print("\nLiteral paper coefficients (scales 1, unclipped velocity term), mean per alive step (p1 = 1st percentile):")
     print("| behaviour | mean vx m/s | velocity term | torque term | joint_acc term, qdd = step | joint_acc term, qdd = substep | falls per 1000 steps |")
     print("|---|---:|---:|---:|---:|---:|---:|")

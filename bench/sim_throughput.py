@@ -12,39 +12,13 @@ modified) stepping one env with random actions.
 
 Writes JSON (default bench/results/sim_throughput_<arch>.json) and prints a Markdown table.
 """
-import argparse
-import json
-import os
-import platform
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
-
-
-def machine():
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores"
-
-
-def git_commit():
-    try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
-                                       stderr=subprocess.DEVNULL).strip()
-    except Exception:
-        return "unknown"
+import taichi_quad as tq
+from taichi_quad.config import N_JOINTS
+from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
 def bench_sim(n, seconds, rng, lidar=tq.LidarConfig()):
@@ -59,7 +33,7 @@ def bench_sim(n, seconds, rng, lidar=tq.LidarConfig()):
 
     def one_step():
         nonlocal resets
-        sim.step(rng.uniform(lo, hi, (n, 8)))
+        sim.step(rng.uniform(lo, hi, (n, N_JOINTS)))
         sim.lidar()
         fallen = np.nonzero(sim.body_contacts)[0]
         if len(fallen):
@@ -86,7 +60,7 @@ def bench_sim(n, seconds, rng, lidar=tq.LidarConfig()):
     k = max(3, steps // 2)
     t1 = time.perf_counter()
     for _ in range(k):
-        sim._advance(cfg.ticks_per_step)
+        sim.step()
     sim.sync()
     phys = (time.perf_counter() - t1) / k
     sub = cfg.ticks_per_step * cfg.substeps
@@ -106,11 +80,11 @@ def bench_lidar(n, rays_list, rng, reps):
         q = np.tile(sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.0, x=5.0), (n, 1))
         q[:, 0] += rng.uniform(0, 80, n)  # scatter along the course
         sim.set_state(q)
-        sim._lidar()
+        sim.scan()
         sim.sync()
         t0 = time.perf_counter()
         for _ in range(reps):
-            sim._lidar()
+            sim.scan()
         sim.sync()
         dt = (time.perf_counter() - t0) / reps
         out.append(dict(n_envs=n, n_rays=nr, scans_per_s=n / dt, rays_per_s=n * nr / dt))
@@ -138,18 +112,15 @@ def bench_bipedal(seconds):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = bench_parser(__doc__, "bench/results/sim_throughput_<arch>.json")
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 64, 512, 4096])
     ap.add_argument("--rays", type=int, nargs="+", default=[10, 20, 40, 80])
     ap.add_argument("--lidar-envs", type=int, default=4096)
     ap.add_argument("--seconds", type=float, default=4.0, help="measuring time per env count")
-    ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    tq.init(args.arch)
+    res = bench_start(args)
     rng = np.random.default_rng(0)
-    res = dict(machine=machine(), arch=args.arch, commit=git_commit(), date=time.strftime("%Y-%m-%d"),
-               config="dt 1 ms, PD 100 Hz, policy 25 Hz (40 substeps/step), 20 LiDAR rays, float32")
+    res["config"] = "dt 1 ms, PD 100 Hz, policy 25 Hz (40 substeps/step), 20 LiDAR rays, float32"
     res["sim"] = []
     for n in args.envs:
         r = bench_sim(n, args.seconds, rng)
@@ -163,9 +134,7 @@ def main():
               flush=True)
     res["bipedal_walker"] = bench_bipedal(args.seconds)
     print("BipedalWalker-v3 (Box2D, 1 env):", res["bipedal_walker"])
-    out = Path(args.out or f"bench/results/sim_throughput_{args.arch}.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=1))
+    out = write_json(args.out.replace("<arch>", args.arch), res)
     print(f"\nwrote {out}\n")
     print(f"Machine: {res['machine']}, arch {args.arch}, commit {res['commit']}")
     print("| N envs | policy steps/s (all in) | M substeps/s | physics only, policy steps/s | resets per env-step |")

@@ -6,25 +6,17 @@ measure the body's sag (height lost), the joint errors and the sway over the las
 
     python bench/stance.py [--arch cpu] [--out bench/results/stance.json]
 """
-import argparse
-import json
-import platform
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
+import taichi_quad as tq
+from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = bench_parser(__doc__, "bench/results/stance.json")
     ap.add_argument("--seconds", type=float, default=8.0)
-    ap.add_argument("--out", default="bench/results/stance.json")
     args = ap.parse_args()
-    tq.init(args.arch)
+    head = bench_start(args)
     gains = {
         "paper (Kp 100, Kd 2/1)": tq.ModelConfig.paper(),
         "ours (Kp 400, Kd 8/4)": tq.ModelConfig(),
@@ -57,10 +49,7 @@ def main():
                 sway_x=float(xs[:, j].max() - xs[:, j].min()), final_pitch=float(q[j, 2]),
                 body_touched=bool(touched[j]), final_q=[round(float(v), 3) for v in q[j, 3:7]],
             ))
-    out = dict(machine=f"{platform.node()} {platform.processor() or platform.machine()}", arch=args.arch,
-               seconds=args.seconds, rows=rows)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1))
+    write_json(args.out, dict(head, seconds=args.seconds, rows=rows))
     print("| gains | stance (hip, knee) rad | start height m | sag m | max joint error rad | sway (last 3 s) m | body touched |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:

@@ -7,13 +7,11 @@ the SDF, the LiDAR and the contacts, and draw both scenes.
     python examples/custom_terrain.py [--arch cpu|gpu] [--out examples/custom_terrain.png]
 """
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
+import taichi_quad as tq
 
 
 def main():

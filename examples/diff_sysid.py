@@ -16,14 +16,12 @@ values, and one robot's trajectory before and after the fit.
     python examples/diff_sysid.py [--iterations 100] [--out examples/diff_sysid.png]
 """
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import taichi_quad as tq  # noqa: E402
+import taichi_quad as tq
 
 
 def main(argv=None):

@@ -7,16 +7,12 @@ This example drives the env API directly with simple built-in controllers; for a
 policy (checkpoint or ``policies/*.pt``) use ``python analysis/video.py --policy ...``.
 """
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "analysis"))
-import taichi_quad as tq  # noqa: E402
-import video  # noqa: E402  (analysis/video.py: the mp4 / gif writer)
+import taichi_quad as tq
+from taichi_quad.analysis.video import write
 
 
 def main():
@@ -38,12 +34,12 @@ def main():
                         autoreset=False)
     env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
-    stance = 2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1
+    stance = env.stance_action
     frames = [env.render()]
     t_render = 0.0
     for t in range(args.steps):
         if args.policy == "random":
-            a = rng.uniform(-1, 1, 8)
+            a = rng.uniform(-1, 1, tq.N_JOINTS)
         elif args.policy == "stand":
             a = stance
         else:  # a crude 2 Hz bound
@@ -60,7 +56,7 @@ def main():
             print(f"episode ended at step {t + 1}: {why}, x = {info['x'][0]:.1f} m")
             break
     print(f"{len(frames)} frames, render {len(frames) / max(t_render, 1e-9):.0f} frames/s")
-    video.write(frames, args.mp4, args.gif)  # gif at 12.5 frames/s keeps it small
+    write(frames, args.mp4, args.gif)  # gif at 12.5 frames/s keeps it small
 
 
 if __name__ == "__main__":

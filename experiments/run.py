@@ -21,11 +21,12 @@ Full checkpoints stay in ``runs/<name>/`` (not committed).
 import argparse
 import csv
 import json
-import platform
 import shlex
 import subprocess
 import time
 from pathlib import Path
+
+from taichi_quad.provenance import git_commit, machine
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 6_000_000
@@ -56,27 +57,6 @@ EXPERIMENTS = {
 CSV_KEYS = ["iteration", "global_step", "wall_s", "episode_return", "episode_length", "success_rate", "fall_rate",
             "entropy", "kl", "lr", "reward_per_step", "reward_velocity", "reward_torque", "reward_joint_acc",
             "reward_progress", "reward_angle", "reward_fall", "reward_success", "collect_s", "update_s"]
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()}"
-
-
-def git_commit() -> str:
-    try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True).strip()
-    except Exception:
-        return "unknown"
 
 
 def commands(name: str):

@@ -1,108 +1,13 @@
-"""Evaluate a PPO checkpoint on fresh courses: 100 rough + 100 flat episodes (both with
-obstacles), deterministic policy (the Gaussian's mean), batched, on seeds training never uses.
+"""Evaluate a checkpoint or exported policy on fresh courses: 100 rough + 100 flat episodes
+(both with obstacles), deterministic policy, on seeds training never uses.
 
     python rl/evaluate.py runs/<name>/checkpoints/last.pt [--episodes 100] [--out eval.json]
+    python rl/evaluate.py policies/drs.pt --seed-base 1049576     # validation courses, not the test set
 
-Prints and writes JSON: success rate, fall rate, mean speed (m/s, over each episode), mean
-progress (m) per terrain, and where the failures happened ("fell at gap", "stuck at stump",
-...: the first obstacle whose far edge + 4 m lies beyond where the episode ended; "stuck" =
-out of time without falling; "course" = not near an obstacle).  Training seeds its envs with --seed (default 0); evaluation uses
-the seeds 2**20 + k, disjoint from any training seed below 2**20.
+Prints and writes JSON: success rate, fall rate, mean speed, mean progress per terrain, and
+where the failures happened.  The code is ``taichi_quad.rl.evaluate``.
 """
-import argparse
-import json
-import sys
-from pathlib import Path
-
-import numpy as np
-import torch
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "rl"))
-from ppo import ActorCritic, PPOConfig, RunningNorm, load_checkpoint, quad_env_kwargs  # noqa: E402
-
-EVAL_SEED_BASE = 2**20
-
-
-def load_policy(path):
-    """(PPOConfig, ActorCritic in eval mode, RunningNorm or None) from a checkpoint or an exported policy."""
-    d = load_checkpoint(path, policy_ok=True)
-    cfg = PPOConfig(**{k: (tuple(v) if k == "hidden" else v) for k, v in d["config"].items()})
-    model = ActorCritic(44, 8, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
-    model.load_state_dict(d["model"])
-    model.eval()
-    norm = None
-    if d["obs_norm"] is not None:
-        norm = RunningNorm(44)
-        norm.load_state_dict(d["obs_norm"])
-    return cfg, model, norm
-
-
-def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
-    """Which obstacle a failed episode ended at: the first gap or stump whose far edge + margin
-    is beyond the body's final x ("course" if none, e.g. out of time on plain ground)."""
-    obstacles = sorted([("gap", g[1]) for g in terrain.gaps] + [("stump", b[1]) for b in terrain.boxes],
-                       key=lambda o: o[1])
-    for kind, x1 in obstacles:
-        if x1 + margin > x_end:
-            return kind
-    return "course"
-
-
-def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
-    import taichi_quad as tq
-
-    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, **quad_env_kwargs(cfg))
-    obs, _ = env.reset(seed=seed)
-    terrains = [env._terrain[i] for i in range(episodes)]  # before any autoreset replaces them
-    done = np.zeros(episodes, bool)
-    res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
-    while not done.all():
-        o = norm(obs) if norm is not None else obs
-        with torch.no_grad():
-            a, *_ = model.act(torch.as_tensor(o, dtype=torch.float32), deterministic=True)
-        obs, r, term, trunc, info = env.step(a.numpy())
-        ended = (term | trunc) & ~done
-        if ended.any():
-            fi = info["final_info"]
-            res["success"][ended] = fi["success"][ended]
-            res["fell"][ended] = fi["fell"][ended]
-            res["progress"][ended] = fi["progress"][ended]
-            res["steps"][ended] = fi["episode_length"][ended]
-            res["x"][ended] = fi["x"][ended]
-            done |= ended
-    speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
-    failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
-    for i in np.nonzero(res["success"] == 0)[0]:
-        failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
-    return dict(episodes=episodes, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
-                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
-    ap.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE,
-                    help="course seeds: rough seed-base, flat seed-base + 1 (default 2**20, the test set; pick another "
-                         "base, e.g. 2**20 + 1000, to select checkpoints without touching the test courses)")
-    ap.add_argument("--out", default="")
-    args = ap.parse_args(argv)
-    if args.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    import taichi_quad as tq
-
-    tq.init(args.arch)
-    cfg, model, norm = load_policy(args.checkpoint)
-    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base)
-    for k, rough in enumerate((True, False)):
-        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k)
-    print(json.dumps(out, indent=1))
-    if args.out:
-        Path(args.out).write_text(json.dumps(out, indent=1))
-
+from taichi_quad.rl.evaluate import main
 
 if __name__ == "__main__":
-    main()
+    main(description=__doc__)

@@ -10,11 +10,9 @@ JSON in the file's metadata.
 """
 import argparse
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ppo import export_policy  # noqa: E402
+from taichi_quad.rl.checkpoint import export_policy
 
 
 def main(argv=None):

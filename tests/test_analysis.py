@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from taichi_quad.analysis import gait as pg
+from taichi_quad.analysis import rollout as ro
+from taichi_quad.analysis import training as pt
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "analysis"))
-import plot_gaits as pg  # noqa: E402
-import plot_training as pt  # noqa: E402
 
 DT = 0.04
 
@@ -83,7 +84,7 @@ def test_plot_gaits_headless(tmp_path):
     rolls = sorted((tmp_path / "rollouts").glob("*.npz"))
     assert [p.name.split("_seed")[0] for p in rolls] == ["random", "stand"]
     # the rollouts are reused: plotting a saved one needs no simulation
-    d = pg.ro.load(rolls[0])
+    d = ro.load(rolls[0])
     assert d["action"].shape[1] == 8 and len(d["q"]) == len(d["action"]) + 1 <= 61
     assert np.all(np.isfinite(d["q"])) and d["contact_frac"].min() >= 0 and d["contact_frac"].max() <= 1
     out2 = tmp_path / "again"
@@ -104,7 +105,10 @@ def test_plot_training_overlays_runs(tmp_path):
             for i in range(30):
                 w.writerow([i + 1, 12288 * (i + 1), 2.0 * i, slope * i - 50 + (i % 3), 11 - 0.1 * i, i / 30, 1 - i / 30])
     out = tmp_path / "training.png"
-    pt.main([str(tmp_path / "a"), str(tmp_path / "b" / "train.csv"), "--out", str(out), "--x", "wall"])
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_training.py"), str(tmp_path / "a"),
+                        str(tmp_path / "b" / "train.csv"), "--out", str(out), "--x", "wall"], capture_output=True,
+                       text=True, timeout=300, env=dict(os.environ, MPLBACKEND="Agg"), cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
     assert _png_size(out) == (1950, 1200) and out.stat().st_size > 30_000
     m, lo, hi = pt.smooth(np.array([1.0, 3.0, np.nan, 5.0]), 2)
     assert np.allclose(m, [1, 2, 3, 5]) and np.allclose(lo, [1, 1, 3, 5]) and np.allclose(hi, [1, 3, 3, 5])

@@ -11,7 +11,7 @@ pytestmark = pytest.mark.usefixtures("f32")
 
 
 def _stance_action(env):
-    return np.tile(2 * (env.stance[3:] - env.joint_lo) / (env.joint_hi - env.joint_lo) - 1, (env.num_envs, 1))
+    return np.tile(env.stance_action, (env.num_envs, 1))
 
 
 # ---------------------------------------------------------------- layout / observation
@@ -159,11 +159,8 @@ def test_default_reward_does_not_teach_falling(mode):
 def _env_with_terrain(terrain, **kw):
     env = tq.QuadVecEnv(num_envs=1, **kw)
     env.reset(seed=0)
-    env.sim.set_terrain(terrain, env_ids=[0])
-    for f in ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x"):
-        getattr(env._terrain, f)[0] = getattr(tq.TerrainBatch.stack(
-            [terrain], n_samples=env._terrain.heights.shape[1], max_boxes=env._terrain.boxes.shape[1],
-            max_gaps=env._terrain.gaps.shape[1]), f)[0]
+    env.set_course(terrain)
+    assert env.course(0).end_x == terrain.end_x and np.array_equal(env.course(0).gaps, terrain.gaps)
     return env
 
 
@@ -171,10 +168,7 @@ def test_fall_into_a_gap_terminates_with_p_fall():
     x = 6.0
     # a 4 m pit (the widest course gap) right under the front feet: the front drops in, the body hits
     terrain = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Gap(x + 2.5, x + 6.5, -8.0)], end_x=90.0)
-    env = _env_with_terrain(terrain)
-    q = env.stance.copy()
-    env.sim.set_state(q[None])
-    env._q, env._qd = (a.astype(float) for a in env.sim.get_state())
+    env = _env_with_terrain(terrain)  # the robot stands at the start pose, x = 6 m
     fell = False
     for _ in range(60):
         obs, r, term, trunc, info = env.step(_stance_action(env))
@@ -227,7 +221,6 @@ def test_same_step_autoreset_final_obs_and_masks():
     assert np.allclose(q[:, 0], env.stance[0], atol=1e-5)
     assert np.allclose(obs[:, 4:20:2], env.stance[3:], atol=1e-5)
     assert not np.allclose(info["final_obs"], obs)
-    assert info["final_obs"][0, 0] == pytest.approx(info["final_obs"][0, 0])
     for k, v in info.items():
         if not k.startswith("_") and k not in ("final_obs", "final_info"):
             assert f"_{k}" in info and v.shape[0] == 3
@@ -271,12 +264,12 @@ def test_bad_actions_raise_without_state_change(bad, match):
     env.reset(seed=0)
     env.step(env.action_space.sample())
     before = env.sim.get_state()
-    t_before = env._t.copy()
+    t_before = env.state()["episode_step"]
     with pytest.raises(ValueError, match=match):
         env.step(bad)
     after = env.sim.get_state()
     assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
-    assert np.array_equal(t_before, env._t)
+    assert np.array_equal(t_before, env.state()["episode_step"])
 
 
 def test_blowup_in_one_env_resets_it_and_flags_it():

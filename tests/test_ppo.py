@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import torch
 
+import taichi_quad.rl as ppo
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "rl"))
-import ppo  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("f32")
 
@@ -155,7 +155,7 @@ def test_reward_and_env_overrides_reach_the_env():
     cfg = ppo.PPOConfig(reward="static", target="vxvy", reward_kw="v_target=2,velocity_shape=quadratic,velocity_floor=none",
                         env_kw="max_episode_steps=100,init_force=0", gains="paper")
     cfg.validate()
-    ec = ppo.quad_env_kwargs(cfg)["config"]
+    ec = cfg.env_config()
     r = ec.reward
     assert (r.mode, r.target, r.v_target, r.velocity_shape, r.velocity_floor) == ("static", "vxvy", 2.0, "quadratic", None)
     assert ec.max_episode_steps == 100 and ec.init_force == 0.0 and ec.model.kp == tq_paper_kp()

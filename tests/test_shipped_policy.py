@@ -1,14 +1,13 @@
 """Regression test: the shipped DRS policy still crosses courses on fresh seeds (neither
 training nor the README's evaluation used them), so a physics or env change that breaks it is
 caught."""
-import sys
 from pathlib import Path
 
 import pytest
 
+from taichi_quad.rl.evaluate import load_policy, run_episodes
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "rl"))
-from evaluate import load_policy, run_episodes  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("f32")
 POLICY = ROOT / "policies" / "drs.pt"

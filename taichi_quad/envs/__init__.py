@@ -10,10 +10,11 @@ Registered ids (after ``import taichi_quad``):
 """
 import gymnasium
 
-from .layout import OBS_DIM, OBS_LAYOUT, OBS_NAMES, obs_index
+from .config import EnvConfig
+from .layout import ACTION_DIM, OBS_DIM, OBS_LAYOUT, OBS_NAMES, action_to_targets, obs_index, targets_to_action
 from .rewards import RewardConfig, make_reward
 from .single import QuadEnv
-from .vector import EnvConfig, QuadVecEnv
+from .vector import QuadVecEnv
 
 ENV_IDS = {"TaichiQuad-v0": dict(rough=True), "TaichiQuadFlat-v0": dict(rough=False)}
 
@@ -28,4 +29,4 @@ def register_envs():
 register_envs()
 
 __all__ = ["QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "make_reward", "OBS_LAYOUT", "OBS_NAMES", "OBS_DIM",
-           "obs_index", "ENV_IDS"]
+           "ACTION_DIM", "obs_index", "action_to_targets", "targets_to_action", "ENV_IDS"]

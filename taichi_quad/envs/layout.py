@@ -8,10 +8,15 @@ entries.  All entries are float32, in SI units except the contact flags (0/1) an
     4:20   joints hip0, knee0, hip1, ..., knee3: angle (rad), velocity (rad/s), interleaved
     20:24  lower-leg ground contact flags of legs 0..3
     24:44  LiDAR: 20 rays from the body, forward-down, distance / range
+
+and the 8-D action (one position target per joint in [-1, 1], mapped onto the joint limits by
+:func:`action_to_targets`).
 """
 from collections import OrderedDict
 
-from ..config import JOINT_NAMES, N_LEGS
+import numpy as np
+
+from ..config import JOINT_NAMES, N_JOINTS, N_LEGS
 
 N_RAYS = 20
 
@@ -31,11 +36,23 @@ OBS_NAMES = (
 )
 assert len(OBS_NAMES) == OBS_DIM
 
-# finer views used by plots and normalisation
-JOINT_ANGLES = slice(4, 20, 2)
-JOINT_VELOCITIES = slice(5, 20, 2)
+ACTION_DIM = N_JOINTS  # one position target per joint, in JOINT_NAMES order
+ACTION_NAMES = JOINT_NAMES
 
 
 def obs_index(name: str) -> int:
     """Index of a named entry, e.g. ``obs_index("knee2_angle")``."""
     return OBS_NAMES.index(name)
+
+
+def action_to_targets(actions, lower, upper) -> np.ndarray:
+    """Joint position targets for actions in [-1, 1], mapped affinely onto the joint limits
+    ``lower``, ``upper`` (8 each): target = lower + (a + 1) / 2 (upper - lower)."""
+    lower, upper = np.asarray(lower), np.asarray(upper)
+    return lower + 0.5 * (np.asarray(actions) + 1.0) * (upper - lower)
+
+
+def targets_to_action(targets, lower, upper) -> np.ndarray:
+    """The inverse of :func:`action_to_targets`."""
+    lower, upper = np.asarray(lower), np.asarray(upper)
+    return 2 * (np.asarray(targets) - lower) / (upper - lower) - 1

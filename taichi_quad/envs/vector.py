@@ -27,7 +27,7 @@ with a random horizontal force U(-init_force, init_force) N on the body during t
 Post-physics order per step (legged_gym): termination, reward, reset of finished envs,
 observation.
 """
-from dataclasses import dataclass, field, replace
+import dataclasses
 from typing import Optional
 
 import gymnasium as gym
@@ -35,39 +35,17 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, LidarConfig, ModelConfig
-from ..courses import CourseConfig, CoursePool
-from ..terrain import TerrainBatch
-from .layout import OBS_DIM, OBS_LAYOUT
+from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, N_Q
+from ..courses import CoursePool
+from ..terrain import Terrain, TerrainBatch
+from .config import EnvConfig, with_overrides
+from .layout import OBS_DIM, OBS_LAYOUT, action_to_targets, obs_index, targets_to_action
 from .render import Renderer
-from .rewards import RewardConfig, make_reward, reward_terms, total
+from .rewards import reward_terms, total
 
-INFO_KEYS = ("success", "fell", "blowup", "x", "progress", "episode_step", "torque")
-
-
-@dataclass
-class EnvConfig:
-    """Everything an env is built from; ``model``, ``lidar``, ``course`` and ``reward`` are the
-    simulator's, the course generator's and the reward's own configs."""
-
-    model: ModelConfig = field(default_factory=ModelConfig)
-    lidar: LidarConfig = field(default_factory=LidarConfig)
-    course: CourseConfig = field(default_factory=CourseConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    max_episode_steps: int = 750  # 30 s at 25 Hz (the course needs ~23 s at 4 m/s)
-    start_x: float = 6.0  # m, body centre at reset
-    init_force: float = 50.0  # N, bound of the random horizontal push in the first step
-    blind: bool = False  # zero the LiDAR part of the observation
-    pool_size: int = 256  # courses generated per batch for resets
-    obs_clip: float = 1.0e4  # |obs| bound (a last guard; blow-ups are reset before this)
-
-    def __post_init__(self):
-        if not isinstance(self.max_episode_steps, int) or self.max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps: must be an integer >= 1, got {self.max_episode_steps!r}")
-        if self.lidar.n_rays != OBS_LAYOUT["lidar"].stop - OBS_LAYOUT["lidar"].start:
-            raise ValueError("lidar.n_rays: the 44-D observation layout has 20 rays")
-        if not (self.init_force >= 0 and np.isfinite(self.init_force)):
-            raise ValueError("init_force: must be a finite number >= 0")
+_PITCH, _PITCH_RATE, _VX, _VY = (obs_index(k) for k in ("pitch", "pitch_rate", "vx", "vy"))
+_JOINTS = OBS_LAYOUT["joints"]
+_TERRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TerrainBatch))
 
 
 def ensure_taichi(arch: Optional[str] = None):
@@ -104,18 +82,7 @@ class QuadVecEnv(VectorEnv):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         cfg = config if config is not None else EnvConfig()
-        overrides = {}
-        if rough is not None:
-            overrides["course"] = replace(cfg.course, rough=bool(rough))
-        rew = cfg.reward if reward is None else make_reward(reward)  # a name, or a RewardConfig
-        if target is not None:
-            rew = replace(rew, target=target)
-        overrides["reward"] = rew
-        if blind is not None:
-            overrides["blind"] = bool(blind)
-        if max_episode_steps is not None:
-            overrides["max_episode_steps"] = int(max_episode_steps)
-        self.config = cfg = replace(cfg, **overrides)
+        self.config = cfg = with_overrides(cfg, rough, reward, target, blind, max_episode_steps)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         ensure_taichi(arch)
@@ -148,8 +115,8 @@ class QuadVecEnv(VectorEnv):
         n = self.num_envs
         self._t = np.zeros(n, np.int64)
         self._ret = np.zeros(n)
-        self._q = np.zeros((n, 11))
-        self._qd = np.zeros((n, 11))
+        self._q = np.zeros((n, N_Q))
+        self._qd = np.zeros((n, N_Q))
         self._push = np.zeros(n, bool)
         self._terrain = None
         self._pool = None
@@ -177,7 +144,7 @@ class QuadVecEnv(VectorEnv):
         if self._terrain is None:
             self._terrain = TerrainBatch.stack([batch[0]] * self.num_envs, n_samples=batch.heights.shape[1],
                                                max_boxes=batch.boxes.shape[1], max_gaps=batch.gaps.shape[1])
-        for f in ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x"):
+        for f in _TERRAIN_FIELDS:
             getattr(self._terrain, f)[ids] = getattr(batch, f)
         force = np.zeros((len(ids), 3))
         force[:, 0] = self.np_random.uniform(-self.config.init_force, self.config.init_force, len(ids))
@@ -193,12 +160,12 @@ class QuadVecEnv(VectorEnv):
     def _observe(self, lidar, rows=slice(None)) -> np.ndarray:
         """Fill the observation rows ``rows`` of ``self._obs`` from the cached state."""
         q, qd, obs = self._q[rows], self._qd[rows], self._obs
-        obs[rows, 0] = q[:, 2]
-        obs[rows, 1] = qd[:, 2]
-        obs[rows, 2] = qd[:, 0]
-        obs[rows, 3] = qd[:, 1]
-        obs[rows, 4:20:2] = q[:, 3:]
-        obs[rows, 5:20:2] = qd[:, 3:]
+        obs[rows, _PITCH] = q[:, 2]
+        obs[rows, _PITCH_RATE] = qd[:, 2]
+        obs[rows, _VX] = qd[:, 0]
+        obs[rows, _VY] = qd[:, 1]
+        obs[rows, _JOINTS.start:_JOINTS.stop:2] = q[:, 3:]  # angle, velocity interleaved per joint
+        obs[rows, _JOINTS.start + 1:_JOINTS.stop:2] = qd[:, 3:]
         obs[rows, OBS_LAYOUT["contacts"]] = self._feet[rows]
         obs[rows, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
         self._last_lidar[rows] = lidar
@@ -215,7 +182,7 @@ class QuadVecEnv(VectorEnv):
         x0 = self._q[:, 0].copy()
         y0 = self._q[:, 1].copy()
         pitch0 = self._q[:, 2].copy()
-        self.sim.set_targets(self.joint_lo + 0.5 * (a + 1.0) * (self.joint_hi - self.joint_lo))
+        self.sim.set_targets(self.action_to_targets(a))
         self.sim.step()
         pushed = np.nonzero(self._push)[0]
         if len(pushed):
@@ -287,13 +254,11 @@ class QuadVecEnv(VectorEnv):
         pool = self._pool
         return dict(
             sim={f: getattr(sim, f).to_numpy() for f in fields},
-            terrain={f: getattr(self._terrain, f).copy() for f in
-                     ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x")},
+            terrain={f: getattr(self._terrain, f).copy() for f in _TERRAIN_FIELDS},
             t=self._t.copy(), ret=self._ret.copy(), q=self._q.copy(), qd=self._qd.copy(), feet=self._feet.copy(),
             obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
             rng=self.np_random.bit_generator.state, blowup_count=self.blowup_count,
-            pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in
-                                                         ("heights", "x0", "dx", "boxes", "n_boxes", "gaps", "n_gaps", "end_x")},
+            pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in _TERRAIN_FIELDS},
             pool_next=pool._next,
         )
 
@@ -317,9 +282,51 @@ class QuadVecEnv(VectorEnv):
             self._pool._batch = TerrainBatch(**{f: v.copy() for f, v in d["pool_batch"].items()})
         self._pool._next = d["pool_next"]
 
+    # ------------------------------------------------------------------ public read API
+    def state(self) -> dict:
+        """A snapshot (NumPy copies) of every env as the last step left it, after any
+        autoreset: ``q``, ``qd`` (n, 11), ``foot_contacts`` (n, 4) bool (what the observation
+        holds), ``lidar`` (n, 20) (the readings, also in a blind env), ``episode_step`` (n,)."""
+        return dict(q=self._q.copy(), qd=self._qd.copy(), foot_contacts=self._feet.copy(),
+                    lidar=self._last_lidar.copy(), episode_step=self._t.copy())
+
+    def action_to_targets(self, actions) -> np.ndarray:
+        """Joint position targets (rad) for actions in [-1, 1] (..., 8) (the env's mapping)."""
+        return action_to_targets(actions, self.joint_lo, self.joint_hi)
+
+    def targets_to_action(self, targets) -> np.ndarray:
+        """The actions (..., 8) whose targets are ``targets`` (rad); inverse of :meth:`action_to_targets`."""
+        return targets_to_action(targets, self.joint_lo, self.joint_hi)
+
     @property
-    def last_obs(self) -> np.ndarray:
-        return self._obs.copy()
+    def stance_action(self) -> np.ndarray:
+        """The action (8,) that holds the default stance the envs start in."""
+        return self.targets_to_action(self.stance[3:])
+
+    def course(self, i: int) -> Terrain:
+        """The course env ``i`` is on now (a copy)."""
+        if self._terrain is None:
+            raise RuntimeError("call reset() first: the envs have no courses yet")
+        return self._terrain[int(i)]
+
+    def courses(self) -> TerrainBatch:
+        """The courses of all envs (copies), one row per env."""
+        if self._terrain is None:
+            raise RuntimeError("call reset() first: the envs have no courses yet")
+        return TerrainBatch(**{f: getattr(self._terrain, f).copy() for f in _TERRAIN_FIELDS})
+
+    def set_course(self, terrain: Terrain, env_ids=None) -> None:
+        """Put envs ``env_ids`` (all if None) on ``terrain`` now, robots where they are; their
+        next reset draws a fresh random course as usual."""
+        if self._terrain is None:
+            raise RuntimeError("call reset() first")
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        b = self._terrain
+        batch = TerrainBatch.stack([terrain] * len(ids), n_samples=b.heights.shape[1], max_boxes=b.boxes.shape[1],
+                                   max_gaps=b.gaps.shape[1])
+        self.sim.set_terrain(batch, ids)
+        for f in _TERRAIN_FIELDS:
+            getattr(b, f)[ids] = getattr(batch, f)
 
     def render(self):
         if self.render_mode != "rgb_array":

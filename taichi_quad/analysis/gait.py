@@ -1,0 +1,146 @@
+"""Gait analysis of a recorded episode: pure functions of arrays, no plotting.
+
+``d`` below is a rollout dict (:func:`taichi_quad.analysis.rollout.collect`): ``t`` (T+1,),
+``q`` (T+1, 11), ``contact_frac`` (T, 4), ``torque``, ``joint_acc`` (T, 8), the terrain fields,
+``step_dt``.  Contacts are per policy step (T, 4) booleans, legs 0/1 front near/far, 2/3 rear
+near/far.
+"""
+import numpy as np
+
+# ----------------------------------------------------------------------
+def stance_intervals(contact, t):
+    """[(t_start, t_end), ...] of the runs where ``contact`` (T,) is true."""
+    c = np.asarray(contact, bool).astype(int)
+    edges = np.diff(np.concatenate([[0], c, [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    dt = t[1] - t[0] if len(t) > 1 else 1.0
+    return [(t[s], t[e - 1] + dt) for s, e in zip(starts, ends)]
+
+
+def gait_stats(contact, dt, duty=None):
+    """Stride period (s), duty factor per leg and touchdown phase of each leg relative to leg 0
+    (cycles in [0, 1)), from per-step foot contacts (T, 4).  ``duty`` defaults to the fraction
+    of steps in contact.  NaN where there are too few strides."""
+    c = np.asarray(contact, bool)
+    td = [np.nonzero(np.diff(c[:, k].astype(int)) == 1)[0] + 1 for k in range(c.shape[1])]
+    duty = c.mean(0) if duty is None else np.asarray(duty)
+    periods = [np.median(np.diff(x)) * dt for x in td if len(x) >= 3]
+    if len(td[0]) < 3 or not periods:
+        return dict(period=np.nan, duty=duty, phase=np.full(c.shape[1], np.nan), n_strides=len(td[0]), stride_cv=np.nan)
+    period = float(np.median(periods))
+    iv = np.concatenate([np.diff(x) * dt for x in td if len(x) >= 3])
+    stride_cv = float(np.std(iv) / np.mean(iv))  # 0 for a perfectly regular gait
+    phase = np.zeros(c.shape[1])
+    for k in range(1, c.shape[1]):
+        if len(td[k]) == 0:
+            phase[k] = np.nan
+            continue
+        # each touchdown of leg k against the latest touchdown of leg 0 before it
+        rel = []
+        for i in td[k]:
+            prev = td[0][td[0] <= i]
+            if len(prev):
+                rel.append(((i - prev[-1]) * dt / period) % 1.0)
+        ang = 2 * np.pi * np.array(rel)
+        phase[k] = (np.angle(np.mean(np.exp(1j * ang))) / (2 * np.pi)) % 1.0 if rel else np.nan
+    return dict(period=period, duty=duty, phase=phase, n_strides=len(td[0]), stride_cv=stride_cv)
+
+
+def _near(a, b, tol=0.12):
+    d = abs(((a - b) + 0.5) % 1.0 - 0.5)
+    return d <= tol
+
+
+def classify_gait(stats, max_cv: float = 0.35) -> str:
+    """Name the gait from footfall phases (legs 0/1 front near/far, 2/3 rear near/far).  When the
+    touchdown intervals vary by more than ``max_cv`` (coefficient of variation) the name is
+    prefixed "irregular", e.g. "irregular, pronk-like"."""
+    name = _classify(stats)
+    cv = stats.get("stride_cv", 0.0)
+    if name != "no periodic gait" and np.isfinite(cv) and cv > max_cv:
+        return f"irregular, {name}-like"
+    return name
+
+
+def _classify(stats) -> str:
+    ph, duty = stats["phase"], stats["duty"]
+    if not np.isfinite(stats["period"]) or np.any(~np.isfinite(ph)):
+        return "no periodic gait"
+    f1, r0, r1 = ph[1], ph[2], ph[3]
+    front_together = _near(f1, 0.0)
+    rear_together = _near(r0, r1)
+    if front_together and rear_together:
+        return "pronk" if _near(r0, 0.0) else "bound"
+    if _near(f1, 0.5) and _near(r0, r1 + 0.5):
+        if _near(r1, 0.0):
+            return "trot"  # diagonal pairs (front near + rear far) together
+        if _near(r0, 0.0):
+            return "pace"  # same-side pairs together
+    if np.mean(duty) > 0.5 and not front_together and not rear_together:
+        return "walk"
+    if front_together or rear_together:
+        return "half-bound"
+    # gallop: each pair's feet land close together but not at once
+    fl = abs(((f1 + 0.5) % 1.0) - 0.5)
+    rl = abs(((r1 - r0 + 0.5) % 1.0) - 0.5)
+    if fl < 0.4 and rl < 0.4:
+        # transverse: the lead leg is on the same side front and rear; rotary: opposite
+        front_lead_far = ((f1 + 0.5) % 1.0) - 0.5 < 0  # leg 1 lands before leg 0
+        rear_lead_far = ((r1 - r0 + 0.5) % 1.0) - 0.5 < 0
+        return "transverse gallop" if front_lead_far == rear_lead_far else "rotary gallop"
+    return "irregular"
+
+
+def obstacle_spans(d):
+    """[(kind, x0, x1)] of the course's gaps and stumps, sorted by x."""
+    spans = [("gap", g[0], g[1]) for g in d["terrain_gaps"]] + [("stump", b[0], b[1]) for b in d["terrain_boxes"]]
+    return sorted(spans, key=lambda s: s[1])
+
+
+def time_spans(d, x0, x1, margin=0.0):
+    """Time interval when the body centre is within [x0 - margin, x1 + margin] (or None)."""
+    x = d["q"][:, 0]
+    inside = np.nonzero((x >= x0 - margin) & (x <= x1 + margin))[0]
+    if len(inside) == 0:
+        return None
+    return d["t"][inside[0]], d["t"][inside[-1]]
+
+
+def steady_window(d, length=3.0):
+    """Up to ``length`` s on plain ground (body more than 6 m before / 3 m past any obstacle,
+    after the first 1.5 s): the first clear stretch that long, else the longest one."""
+    t, x = d["t"], d["q"][:, 0]
+    clear = t > 1.5
+    for _, a, b in obstacle_spans(d):
+        clear &= ~((x > a - 6) & (x < b + 3))
+    n = max(2, int(round(length / d["step_dt"])))
+    best, run = (0, 0), 0
+    for i, ok in enumerate(clear):
+        run = run + 1 if ok else 0
+        if run >= n:
+            return t[i - n + 1], t[i]
+        if run > best[1]:
+            best = (i - run + 1, run)
+    if best[1] >= 2:
+        return t[best[0]], t[best[0] + best[1] - 1]
+    return t[0], t[-1]
+
+
+def step_contacts(d):
+    """Per policy step (T, 4): did the leg touch the ground during the step (from the substep
+    contact fraction if recorded, else the end-of-step flag)."""
+    if "contact_frac" in d:
+        return d["contact_frac"] > 0
+    return d["foot_contact"][1:]
+
+
+def stance_swing_stats(d):
+    """Per joint: mean |torque| and RMS joint acceleration in stance and in swing of its leg."""
+    contact = np.repeat(step_contacts(d), 2, axis=1)  # leg touched the ground during the step, per joint
+    out = {}
+    for key, arr, f in (("torque", d["torque"], lambda v: np.mean(np.abs(v))),
+                        ("joint_acc", d["joint_acc"], lambda v: np.sqrt(np.mean(v**2)))):
+        st = np.array([f(arr[contact[:, j], j]) if contact[:, j].any() else np.nan for j in range(8)])
+        sw = np.array([f(arr[~contact[:, j], j]) if (~contact[:, j]).any() else np.nan for j in range(8)])
+        out[key] = (st, sw)
+    return out

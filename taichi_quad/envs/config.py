@@ -1,0 +1,130 @@
+"""What an env is built from (:class:`EnvConfig`), and building one from command-line style
+overrides (:meth:`EnvConfig.from_overrides`), the allowed keys taken from the dataclasses'
+own fields."""
+import dataclasses
+from dataclasses import dataclass, field, fields, replace
+from typing import Optional
+
+import numpy as np
+
+from ..config import LidarConfig, ModelConfig
+from ..courses import CourseConfig
+from .layout import OBS_LAYOUT
+from .rewards import RewardConfig, make_reward
+
+GAINS = ("default", "paper")  # ModelConfig() (Kp 400, Kd 8/4) or ModelConfig.paper() (Kp 100, Kd 2/1)
+
+
+@dataclass
+class EnvConfig:
+    """Everything an env is built from; ``model``, ``lidar``, ``course`` and ``reward`` are the
+    simulator's, the course generator's and the reward's own configs."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    course: CourseConfig = field(default_factory=CourseConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    max_episode_steps: int = 750  # 30 s at 25 Hz (the course needs ~23 s at 4 m/s)
+    start_x: float = 6.0  # m, body centre at reset
+    init_force: float = 50.0  # N, bound of the random horizontal push in the first step
+    blind: bool = False  # zero the LiDAR part of the observation
+    pool_size: int = 256  # courses generated per batch for resets
+    obs_clip: float = 1.0e4  # |obs| bound (a last guard; blow-ups are reset before this)
+
+    def __post_init__(self):
+        if not isinstance(self.max_episode_steps, int) or self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps: must be an integer >= 1, got {self.max_episode_steps!r}")
+        if self.lidar.n_rays != OBS_LAYOUT["lidar"].stop - OBS_LAYOUT["lidar"].start:
+            raise ValueError("lidar.n_rays: the 44-D observation layout has 20 rays")
+        if not (self.init_force >= 0 and np.isfinite(self.init_force)):
+            raise ValueError("init_force: must be a finite number >= 0")
+
+    @classmethod
+    def from_overrides(cls, reward: str = "drs", target: str = "vx", blind: bool = False, gains: str = "default",
+                       reward_kw: str = "", env_kw: str = "") -> "EnvConfig":
+        """The config the training and evaluation command lines describe.
+
+        ``reward``: a reward preset name (:func:`make_reward`); ``target``: "vx" or "vxvy";
+        ``gains``: "default" or "paper"; ``reward_kw``: "key=value,..." overrides of
+        :class:`RewardConfig` fields; ``env_kw``: "key=value,..." overrides of this class's
+        scalar fields (``max_episode_steps``, ``init_force``, ...) and, with a dotted key, of
+        the nested configs' scalar fields (``course.gap_depth=6``, ``model.friction=1.5``,
+        ``lidar.max_range=25``).  An unknown key or value raises ``ValueError`` naming it."""
+        if gains not in GAINS:
+            raise ValueError(f"gains: expected one of {GAINS}, got {gains!r}")
+        rkw = parse_kv(reward_kw, _scalar_fields(RewardConfig) - {"mode"}, "reward_kw")
+        rkw.setdefault("target", target)
+        ekw = parse_kv(env_kw, _override_keys(), "env_kw")
+        nested = {name: {} for name in _NESTED}
+        top = {}
+        for k, v in ekw.items():
+            if "." in k:
+                part, key = k.split(".", 1)
+                nested[part][key] = v
+            else:
+                top[k] = v
+        model = ModelConfig.paper(**nested["model"]) if gains == "paper" else ModelConfig(**nested["model"])
+        return cls(model=model, lidar=LidarConfig(**nested["lidar"]), course=CourseConfig(**nested["course"]),
+                   reward=make_reward(reward, **rkw), blind=bool(blind), **top)
+
+    def replace(self, **changes) -> "EnvConfig":
+        return dataclasses.replace(self, **changes)
+
+
+_NESTED = {"model": ModelConfig, "lidar": LidarConfig, "course": CourseConfig}
+
+
+def _scalar_fields(cls) -> set:
+    """Names of the fields of dataclass ``cls`` that hold a number, a bool, a string or None."""
+    out = set()
+    inst = cls()
+    for f in fields(cls):
+        v = getattr(inst, f.name)
+        if v is None or isinstance(v, (bool, int, float, str)):
+            out.add(f.name)
+    return out
+
+
+def _override_keys() -> set:
+    keys = _scalar_fields(EnvConfig) - {"blind"}  # blind has its own option
+    for name, cls in _NESTED.items():
+        keys |= {f"{name}.{k}" for k in _scalar_fields(cls)}
+    return keys
+
+
+def parse_kv(text: str, allowed, what: str) -> dict:
+    """ "a=1,b=none,c=huber" -> {"a": 1, "b": None, "c": "huber"}; keys must be in ``allowed``."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        if "=" not in item:
+            raise ValueError(f"{what}: expected key=value, got {item!r}")
+        k, v = (t.strip() for t in item.split("=", 1))
+        if k not in allowed:
+            raise ValueError(f"{what}: unknown key {k!r}; known: {', '.join(sorted(allowed))}")
+        if v.lower() == "none":
+            out[k] = None
+        elif v.lower() in ("true", "false"):
+            out[k] = v.lower() == "true"
+        else:
+            try:
+                out[k] = int(v) if v.lstrip("+-").isdigit() else float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
+def with_overrides(cfg: EnvConfig, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
+                   blind: Optional[bool] = None, max_episode_steps: Optional[int] = None) -> EnvConfig:
+    """``cfg`` with the env constructor's keyword overrides applied (None: keep)."""
+    overrides = {}
+    if rough is not None:
+        overrides["course"] = replace(cfg.course, rough=bool(rough))
+    rew = cfg.reward if reward is None else make_reward(reward)  # a name, or a RewardConfig
+    if target is not None:
+        rew = replace(rew, target=target)
+    overrides["reward"] = rew
+    if blind is not None:
+        overrides["blind"] = bool(blind)
+    if max_episode_steps is not None:
+        overrides["max_episode_steps"] = int(max_episode_steps)
+    return replace(cfg, **overrides)

@@ -1,0 +1,82 @@
+"""Where a result came from: the git commit, the machine, the date; writing result JSON with
+them; and the shared preamble of the benchmark scripts (``bench/``)."""
+import argparse
+import json
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+from typing import Optional
+
+ROOT = Path(__file__).resolve().parents[1]  # the repository, for an editable install
+
+
+def git_commit(short: bool = True) -> str:
+    """The checkout's commit ("unknown" outside a git checkout); "+dirty" when files changed."""
+    try:
+        args = ["git", "rev-parse"] + (["--short"] if short else []) + ["HEAD"]
+        commit = subprocess.check_output(args, cwd=ROOT, text=True, stderr=subprocess.DEVNULL).strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "taichi_quad"], cwd=ROOT,
+                               stderr=subprocess.DEVNULL).returncode != 0
+        return commit + ("+dirty" if dirty else "")
+    except Exception:
+        return "unknown"
+
+
+def machine() -> str:
+    """CPU model and core count, e.g. "Intel(R) Xeon(R) Processor, 2 cores"."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+def gpu_name() -> Optional[str]:
+    """The first CUDA GPU's name (via nvidia-smi), or None."""
+    try:
+        out = subprocess.check_output(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], text=True,
+                                      stderr=subprocess.DEVNULL, timeout=10)
+        return out.strip().splitlines()[0] or None
+    except Exception:
+        return None
+
+
+def provenance(**extra) -> dict:
+    """machine, commit and date (plus ``extra``) for a result file."""
+    return dict(machine=machine(), commit=git_commit(), date=time.strftime("%Y-%m-%d %H:%M:%S"), **extra)
+
+
+def write_json(path, data: dict, indent: int = 1) -> Path:
+    """Write ``data`` with its provenance (keys added unless present) to ``path``, atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    full = {**provenance(), **data}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(full, indent=indent))
+    os.replace(tmp, path)
+    return path
+
+
+def bench_parser(doc: str, out: str) -> argparse.ArgumentParser:
+    """The shared start of a benchmark's command line: ``--arch cpu|gpu`` and ``--out``."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--out", default=out, help=f"result JSON (default {out})")
+    return ap
+
+
+def bench_start(args, **init_kw) -> dict:
+    """Initialise Taichi for a benchmark (``args.arch``) and return the result dict's header."""
+    from .runtime import init
+
+    init(args.arch, **init_kw)
+    head = provenance(arch=args.arch)
+    if args.arch == "gpu":
+        head["gpu"] = gpu_name()
+    return head

@@ -1,0 +1,83 @@
+"""Checkpoints (everything an exact resume needs) and exported policies (networks only).
+
+A checkpoint holds the config, the networks, the optimiser, the observation normaliser, the
+KL coefficient and learning rate, the RNG states and, for taichi_quad envs, the complete env
+state (robots, terrains, episode counters, course pool).  Files are written to a temporary
+name and renamed, so a reader never sees a half-written one.
+"""
+import dataclasses
+import os
+import random
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..provenance import git_commit
+from .config import PPOConfig
+
+CKPT_VERSION = 1
+# fields that may differ between a checkpoint and the run that resumes it
+RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir"}
+
+
+def _atomic_save(obj, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)  # never a half-written checkpoint
+    return path
+
+
+def save_checkpoint(path, trainer) -> Path:
+    """Write ``trainer``'s complete state (a :class:`~taichi_quad.rl.runner.Trainer`) to ``path``."""
+    env = trainer.env
+    env_state = env.get_state_dict() if hasattr(env, "get_state_dict") else None
+    d = dict(
+        version=CKPT_VERSION, config=dataclasses.asdict(trainer.cfg), model=trainer.model.state_dict(),
+        obs_norm=trainer.norm.state_dict() if trainer.norm else None, **trainer.alg.state_dict(),
+        iteration=trainer.iteration, global_step=trainer.global_step,
+        rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
+        env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window, wall_s=trainer.wall_s(),
+    )
+    return _atomic_save(d, Path(path))
+
+
+def export_policy(checkpoint, out, **meta) -> Path:
+    """Write the inference part of a checkpoint (config, networks, observation normaliser: ~0.6 MB,
+    no optimiser or env state) to ``out``; ``meta`` (e.g. evaluation results) is stored with it.
+    :func:`load_checkpoint` with ``policy_ok=True`` (and so ``rl/evaluate.py``) reads it."""
+    d = load_checkpoint(checkpoint)
+    p = dict(version=CKPT_VERSION, kind="policy", config=d["config"], model=d["model"], obs_norm=d["obs_norm"],
+             iteration=d["iteration"], global_step=d["global_step"], wall_s=d.get("wall_s"),
+             source=str(checkpoint), git_commit=git_commit(short=False), meta=meta)
+    return _atomic_save(p, Path(out))
+
+
+def load_checkpoint(path, cfg: Optional[PPOConfig] = None, policy_ok: bool = False) -> dict:
+    """Load and check a checkpoint (or, with ``policy_ok``, an exported policy); clear errors
+    (``SystemExit`` with a one-line message) for missing, corrupted or mismatched files."""
+    path = Path(path)
+    if not path.is_file():
+        raise SystemExit(f"error: checkpoint {path} does not exist")
+    try:
+        d = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise SystemExit(f"error: checkpoint {path} is not a readable checkpoint ({type(exc).__name__}: {exc})")
+    if not isinstance(d, dict) or d.get("version") != CKPT_VERSION or "model" not in d:
+        raise SystemExit(f"error: {path} is not a taichi_quad PPO checkpoint (version {CKPT_VERSION})")
+    if d.get("kind") == "policy" and not policy_ok:
+        raise SystemExit(f"error: {path} is an exported policy (networks only); training needs a full checkpoint "
+                         "from runs/<name>/checkpoints/")
+    if cfg is not None:
+        diff = {k: (d["config"].get(k), v) for k, v in dataclasses.asdict(cfg).items()
+                if k not in RESUMABLE_CHANGES and _norm(d["config"].get(k)) != _norm(v)}
+        if diff:
+            lines = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in sorted(diff.items()))
+            raise SystemExit(f"error: checkpoint {path} was made with a different config ({lines})")
+    return d
+
+
+def _norm(v):
+    return list(v) if isinstance(v, (list, tuple)) else v

@@ -1,0 +1,152 @@
+"""The trainer's configuration: :class:`PPOConfig`, its presets and the command line.
+
+Every field of :class:`PPOConfig` is a flag of ``python rl/ppo.py`` (``--total-steps``,
+``--lr``, ...; ``--help`` lists them).
+
+Presets:
+
+* ``paper``: appendix A with RLlib's semantics: separate policy and value MLPs [256, 256] tanh
+  with a state-dependent log-std (the policy's second output half), lr 5e-5, gamma 0.99,
+  lambda 0.95, value-loss coefficient 0.62, entropy 0.00045, clip 0.3, a KL penalty
+  (kl_coeff 1.0, x1.5 when the iteration's KL > 2 x 0.01, x0.5 when < 0.005), the squared
+  value error clamped at vf_clip 10, minibatches of 20, 20 epochs, 4000 samples per iteration.
+  With N envs each env collects ceil(4000 / N) steps per iteration (RLlib's fragment of 200
+  with 20 workers is the N = 20 case), so an iteration always holds >= 4000 samples.
+* ``parallel``: legged_gym / rsl_rl style for many envs: 24 steps per env, 4 minibatches,
+  5 epochs, clip 0.2, lr 1e-3 adapted after every minibatch toward KL 0.01, a free
+  (state-independent) log-std starting at -1 (std 0.37), entropy coefficient 0.001,
+  advantages normalised, grad-norm clip 1.
+"""
+import argparse
+import math
+from dataclasses import dataclass, fields
+from typing import Tuple
+
+TAICHI_QUAD_ENV_PREFIX = "TaichiQuad"
+
+
+@dataclass
+class PPOConfig:
+    preset: str = "parallel"
+    env_id: str = "TaichiQuad-v0"
+    envs: int = 512
+    reward: str = "drs"  # taichi_quad envs only
+    target: str = "vx"  # taichi_quad envs only
+    blind: bool = False  # taichi_quad envs only: LiDAR zeroed
+    reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
+    env_kw: str = ""  # taichi_quad only: EnvConfig overrides, e.g. "max_episode_steps=1000,course.gap_depth=6"
+    gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
+    total_steps: int = 10_000_000  # 11.5 min on the 2-core dev box; see docs/results.md
+    seed: int = 0
+    arch: str = "cpu"
+    # rollout
+    rollout_steps: int = 24  # steps per env per iteration
+    train_batch: int = 0  # if > 0: rollout_steps = ceil(train_batch / envs) (RLlib semantics)
+    gamma: float = 0.99
+    lam: float = 0.95
+    # model
+    hidden: Tuple[int, ...] = (256, 256)
+    state_dependent_std: bool = False
+    init_log_std: float = -1.0  # initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)
+    # optimisation
+    lr: float = 1e-3
+    lr_schedule: str = "adaptive"  # "fixed" or "adaptive" (rsl_rl: toward desired_kl per minibatch)
+    desired_kl: float = 0.01
+    epochs: int = 5
+    minibatches: int = 4  # used when minibatch_size == 0
+    minibatch_size: int = 0
+    clip: float = 0.2
+    vf_coef: float = 1.0
+    ent_coef: float = 0.001
+    kl_coeff: float = 0.0  # KL penalty coefficient (RLlib); 0 = off
+    kl_target: float = 0.01
+    vf_clip: float = 0.0  # > 0: clamp the squared value error at this (RLlib vf_clip_param)
+    max_grad_norm: float = 1.0
+    norm_adv: bool = True
+    obs_norm: bool = True
+    obs_clip: float = 10.0
+    # io
+    run_name: str = ""
+    out_dir: str = "runs"
+    checkpoint_every: int = 25
+    resume: str = ""
+    progress: bool = True
+
+    @property
+    def is_taichi_quad(self) -> bool:
+        return self.env_id.startswith(TAICHI_QUAD_ENV_PREFIX)
+
+    def validate(self):
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
+        for name in ("envs", "total_steps", "epochs", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be >= 1")
+        if self.lr_schedule not in ("fixed", "adaptive"):
+            raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
+        if self.rollout_steps < 1 and self.train_batch < 1:
+            raise ValueError("rollout_steps or train_batch must be >= 1")
+        if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
+            raise ValueError("gamma in (0, 1], lam in [0, 1]")
+        if self.is_taichi_quad:
+            self.env_config()  # raises ValueError on a bad reward, gains, reward_kw or env_kw
+
+    def env_config(self):
+        """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe."""
+        from ..envs.config import EnvConfig
+
+        return EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
+                                        reward_kw=self.reward_kw, env_kw=self.env_kw)
+
+    @property
+    def steps_per_env(self) -> int:
+        return math.ceil(self.train_batch / self.envs) if self.train_batch > 0 else self.rollout_steps
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PPOConfig":
+        """A config from a checkpoint's dict; keys of fields that no longer exist are dropped."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: (tuple(v) if k == "hidden" else v) for k, v in d.items() if k in known})
+
+
+PRESETS = {
+    "parallel": dict(),
+    "paper": dict(
+        train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
+        lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
+        kl_target=0.01, vf_clip=10.0, max_grad_norm=0.0, norm_adv=False,
+    ),
+}
+
+
+def preset_config(preset: str = "parallel", **overrides) -> PPOConfig:
+    """The preset's values, then ``overrides``."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
+    return PPOConfig(**{**PRESETS[preset], **overrides, "preset": preset})
+
+
+def parse_config(argv=None, description: str = "") -> PPOConfig:
+    """CLI -> PPOConfig: the preset's values first, then any flag given explicitly."""
+    p = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in fields(PPOConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes", "on"), default=None,
+                           metavar="BOOL")
+        elif f.name == "hidden":
+            p.add_argument(flag, type=int, nargs="+", default=None)
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(f.type if isinstance(f.type, str) else f.type.__name__, str)
+            p.add_argument(flag, type=typ, default=None)
+    args = vars(p.parse_args(argv))
+    preset = args.get("preset") or PPOConfig.preset
+    if preset not in PRESETS:
+        p.error(f"--preset: expected one of {sorted(PRESETS)}")
+    kw = {k: (tuple(v) if k == "hidden" else v) for k, v in args.items() if v is not None and k != "preset"}
+    cfg = preset_config(preset, **kw)
+    try:
+        cfg.validate()
+    except ValueError as e:
+        p.error(str(e))
+    return cfg

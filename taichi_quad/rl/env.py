@@ -1,0 +1,24 @@
+"""The env a :class:`~taichi_quad.rl.config.PPOConfig` names: a taichi_quad id with its options,
+or any ``gymnasium.make_vec`` id."""
+import gymnasium as gym
+
+from .config import PPOConfig
+
+
+def env_kwargs(cfg: PPOConfig) -> dict:
+    """The taichi_quad env's constructor kwargs for this config (training and evaluation)."""
+    return dict(config=cfg.env_config())
+
+
+def make_env(cfg: PPOConfig):
+    import taichi_quad as tq
+
+    if cfg.env_id in tq.envs.ENV_IDS:
+        from ..envs.vector import ensure_taichi
+
+        ensure_taichi(cfg.arch)  # the entry point initialises Taichi; library callers may have already
+        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, **env_kwargs(cfg))
+    # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
+    env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
+                       vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))
+    return gym.wrappers.vector.RecordEpisodeStatistics(env)

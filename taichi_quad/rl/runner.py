@@ -1,0 +1,243 @@
+"""The training loop (rsl_rl's runner): collect a rollout, update, log, checkpoint; and the
+``python rl/ppo.py`` entry point.
+
+A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
+``metrics.jsonl`` (one line per iteration), TensorBoard event files and ``checkpoints/``
+(every ``--checkpoint-every`` iterations, at the end and on Ctrl-C).  Observation
+normalisation uses running statistics (saved in checkpoints); truncated episodes are
+bootstrapped from V(final_obs).
+"""
+import dataclasses
+import json
+import math
+import os
+import random
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..provenance import git_commit
+from .algorithm import PPO
+from .checkpoint import load_checkpoint, save_checkpoint
+from .config import PPOConfig, parse_config
+from .env import make_env
+from .networks import ActorCritic, RunningNorm
+from .storage import RolloutStorage
+
+
+def process_start_time() -> float:
+    """Wall-clock time (s since the epoch) at which this process started (Linux: from /proc,
+    so interpreter start-up and imports count); elsewhere the first call's time."""
+    global _T_FALLBACK
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        btime = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                     if line.startswith("btime"))
+        return btime + ticks / os.sysconf("SC_CLK_TCK")
+    except Exception:
+        return _T_FALLBACK
+
+
+_T_FALLBACK = time.time()
+_T_PROCESS = process_start_time()  # wall-clock origin of this process (metrics' wall_s counts from here)
+
+
+class Trainer:
+    """PPO on the env ``cfg`` names: :meth:`collect` a rollout, :meth:`update`, :meth:`train`."""
+
+    def __init__(self, cfg: PPOConfig):
+        self.cfg = cfg
+        self.resumed = None
+        if cfg.resume:
+            self.resumed = load_checkpoint(cfg.resume, cfg)
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+        self.env = make_env(cfg)
+        self.obs_dim = int(np.prod(self.env.single_observation_space.shape))
+        self.act_dim = int(np.prod(self.env.single_action_space.shape))
+        self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
+        self.alg = PPO(self.model, cfg)
+        self.norm = RunningNorm(self.obs_dim, cfg.obs_clip) if cfg.obs_norm else None
+        self.iteration = 0
+        self.global_step = 0
+        self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
+        self.ep_window = dict(returns=[], lengths=[], success=[], fell=[])
+        self.obs, _ = self.env.reset(seed=cfg.seed)
+        if self.resumed is not None:
+            self._restore(self.resumed)
+
+    @property
+    def lr(self) -> float:
+        return self.alg.lr
+
+    @property
+    def kl_coeff(self) -> float:
+        return self.alg.kl_coeff
+
+    def _restore(self, d):
+        self.model.load_state_dict(d["model"])
+        self.alg.load_state_dict(d)
+        if self.norm is not None:
+            self.norm.load_state_dict(d["obs_norm"])
+        self.iteration, self.global_step = d["iteration"], d["global_step"]
+        self.wall_offset = d.get("wall_s", 0.0)
+        torch.set_rng_state(d["rng"]["torch"])
+        np.random.set_state(d["rng"]["numpy"])
+        random.setstate(d["rng"]["python"])
+        if d["env_state"] is not None and hasattr(self.env, "set_state_dict"):
+            self.env.set_state_dict(d["env_state"])
+            self.obs = d["obs"]
+        self.ep_window = d["episode_stats"]
+
+    def wall_s(self) -> float:
+        """Wall-clock seconds of training so far: from this process's start (imports, Taichi
+        compilation included) plus those of the runs it resumes."""
+        return self.wall_offset + time.time() - _T_PROCESS
+
+    # ------------------------------------------------------------------
+    def _norm_obs(self, obs):
+        return self.norm(obs) if self.norm is not None else obs.astype(np.float32)
+
+    def collect(self):
+        """One rollout of ``steps_per_env`` steps of every env; returns (storage, mean reward terms)."""
+        cfg = self.cfg
+        T, N = cfg.steps_per_env, cfg.envs
+        buf = RolloutStorage(T, N, self.obs_dim, self.act_dim)
+        raw_obs = []
+        terms = {}
+        for t in range(T):
+            raw_obs.append(self.obs)
+            o = torch.as_tensor(self._norm_obs(self.obs))
+            with torch.no_grad():
+                a, logp, mu, log_std = self.model.act(o)
+                v = self.model.value(o)
+            nobs, r, term, trunc, info = self.env.step(a.numpy())
+            done = term | trunc
+            nxt = nobs
+            if done.any():
+                if "final_obs" in info:
+                    nxt = nobs.copy()
+                    fo = info["final_obs"]
+                    mask = info["_final_obs"]
+                    nxt[mask] = np.stack(fo[mask]) if fo.dtype == object else fo[mask]
+                self._record_episodes(info, done)
+            with torch.no_grad():
+                nv = self.model.value(torch.as_tensor(self._norm_obs(nxt)))
+            buf.insert(t, obs=o, act=a, logp=logp, val=v, rew=torch.as_tensor(r, dtype=torch.float32), next_val=nv,
+                       term=torch.as_tensor(term, dtype=torch.float32), trunc=torch.as_tensor(trunc, dtype=torch.float32),
+                       mu=mu, log_std=log_std)
+            for k, val in info.items():
+                if k.startswith("reward_") and not k.startswith("_"):
+                    terms.setdefault(k, []).append(float(np.mean(val)))
+            self.obs = nobs
+        if self.norm is not None:
+            self.norm.update(np.concatenate(raw_obs))
+        self.global_step += T * N
+        return buf, {k: float(np.mean(v)) for k, v in terms.items()}
+
+    def _record_episodes(self, info, mask):
+        fi = info.get("final_info", {})
+        w = self.ep_window
+        if "episode_return" in fi:
+            w["returns"] += list(np.asarray(fi["episode_return"])[mask])
+            w["lengths"] += list(np.asarray(fi["episode_length"])[mask])
+            w["success"] += list(np.asarray(fi["success"])[mask].astype(float))
+            w["fell"] += list(np.asarray(fi["fell"])[mask].astype(float))
+        elif "episode" in info:
+            ep, m = info["episode"], info["_episode"]
+            w["returns"] += list(np.asarray(ep["r"])[m])
+            w["lengths"] += list(np.asarray(ep["l"])[m])
+        for k in w:
+            w[k] = w[k][-200:]
+
+    def update(self, buf: RolloutStorage) -> dict:
+        return self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
+
+    # ------------------------------------------------------------------
+    def train(self, run_dir: Path):
+        cfg = self.cfg
+        from torch.utils.tensorboard import SummaryWriter
+
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.json").write_text(json.dumps(dict(config=dataclasses.asdict(cfg),
+                                                             git_commit=git_commit(short=False),
+                                                             started=time.strftime("%Y-%m-%d %H:%M:%S")), indent=1))
+        writer = SummaryWriter(str(run_dir))
+        metrics_f = open(run_dir / "metrics.jsonl", "a")
+        ckpt_dir = run_dir / "checkpoints"
+        per_iter = cfg.steps_per_env * cfg.envs
+        n_iter = math.ceil(cfg.total_steps / per_iter)
+        bar = None
+        if cfg.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_iter, initial=self.iteration, unit="it", dynamic_ncols=True)
+        interrupted = {"flag": False}
+
+        def on_sigint(signum, frame):
+            interrupted["flag"] = True
+
+        old = signal.signal(signal.SIGINT, on_sigint)
+        t_start = time.time()
+        try:
+            while self.iteration < n_iter and not interrupted["flag"]:
+                t0 = time.perf_counter()
+                buf, terms = self.collect()
+                t1 = time.perf_counter()
+                st = self.update(buf)
+                t2 = time.perf_counter()
+                self.iteration += 1
+                w = self.ep_window
+                m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
+                         collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
+                         reward_per_step=float(buf["rew"].mean()), lr=self.lr, kl_coeff=self.kl_coeff,
+                         episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
+                         episode_length=float(np.mean(w["lengths"])) if w["lengths"] else None,
+                         success_rate=float(np.mean(w["success"])) if w["success"] else None,
+                         fall_rate=float(np.mean(w["fell"])) if w["fell"] else None, **st, **terms)
+                metrics_f.write(json.dumps(m) + "\n")
+                metrics_f.flush()
+                for k, v in m.items():
+                    if isinstance(v, (int, float)) and v is not None and k != "iteration":
+                        writer.add_scalar(k, v, self.global_step)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(sps=f"{m['steps_per_s']:.0f}", ret=f"{m['episode_return'] or float('nan'):.1f}",
+                                    succ=f"{m['success_rate'] if m['success_rate'] is not None else float('nan'):.2f}")
+                if self.iteration % cfg.checkpoint_every == 0:
+                    save_checkpoint(ckpt_dir / f"iter_{self.iteration:05d}.pt", self)
+                    save_checkpoint(ckpt_dir / "last.pt", self)
+        finally:
+            signal.signal(signal.SIGINT, old)
+            save_checkpoint(ckpt_dir / "last.pt", self)
+            metrics_f.close()
+            writer.close()
+            if bar is not None:
+                bar.close()
+        msg = "interrupted: " if interrupted["flag"] else ""
+        print(f"{msg}{self.iteration} iterations, {self.global_step} env steps in {time.time() - t_start:.0f} s; "
+              f"checkpoint {ckpt_dir / 'last.pt'}")
+        return ckpt_dir / "last.pt"
+
+
+def run_dir_for(cfg: PPOConfig) -> Path:
+    """``runs/<name>/``: the resumed checkpoint's run, or a new one named by the config and time."""
+    if cfg.resume:
+        return Path(cfg.resume).resolve().parent.parent
+    name = cfg.run_name or f"{cfg.env_id.replace('/', '_')}_{cfg.preset}_{time.strftime('%Y%m%d-%H%M%S')}"
+    return Path(cfg.out_dir) / name
+
+
+def main(argv=None, description: str = ""):
+    cfg = parse_config(argv, description)
+    if cfg.is_taichi_quad:
+        from ..runtime import init
+
+        init(cfg.arch)  # the entry point owns ti.init (--arch cpu|gpu)
+    trainer = Trainer(cfg)
+    trainer.train(run_dir_for(cfg))
