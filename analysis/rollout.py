@@ -13,17 +13,11 @@ course is the first one from ``--seed`` upwards that holds at least one gap and 
 import argparse
 from pathlib import Path
 
-from taichi_quad.analysis.rollout import SHIPPED, collect, save
+from taichi_quad.analysis.rollout import add_episode_args, collect, save
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--policy", default=str(SHIPPED))
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--flat", action="store_true")
-    ap.add_argument("--any-course", action="store_true")
-    ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: the episode's limit)")
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap = add_episode_args(argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter))
     ap.add_argument("--out", default="")
     args = ap.parse_args(argv)
     import taichi_quad as tq

@@ -11,19 +11,14 @@ episode runs until it ends (success, fall, time limit) or for ``--steps``.
 import argparse
 from pathlib import Path
 
-from taichi_quad.analysis.rollout import BUILTIN, SHIPPED
+from taichi_quad.analysis.rollout import BUILTIN, add_episode_args
 from taichi_quad.analysis.video import record, write
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--policy", default=str(SHIPPED))
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--flat", action="store_true")
-    ap.add_argument("--any-course", action="store_true")
-    ap.add_argument("--steps", type=int, default=0, help="at most this many steps (0: until the episode ends)")
+    ap = add_episode_args(argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter),
+                          steps_help="at most this many steps (0: until the episode ends)")
     ap.add_argument("--size", type=int, nargs=2, default=[600, 400], metavar=("W", "H"))
-    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
     ap.add_argument("--mp4", default="figures/policy.mp4", help="'' to skip")
     ap.add_argument("--gif", default="figures/policy.gif", help="'' to skip")
     args = ap.parse_args(argv)

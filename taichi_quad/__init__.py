@@ -9,8 +9,11 @@ Quick start::
     sim.set_state(np.tile(sim.model.stance_q(0.4, -0.8), (64, 1)))
     sim.step(targets)                       # one 40 ms policy step (4 PD ticks)
 
-See README.md for the coordinates, the physics and the terrain API; ``tq.DiffSimulator``
-gives gradients of rollouts (taichi_quad.diff).
+Modules: ``config`` (ModelConfig, LidarConfig, coordinates), ``model`` (static model, NumPy
+kinematics), ``dynamics`` (the physics stages), ``sim`` (Simulator), ``diff``
+(DiffSimulator: gradients of rollouts), ``lidar``, ``terrain`` / ``courses`` /
+``terrain_field`` (terrain description, random courses, device field), ``envs`` (Gymnasium),
+``rl`` (PPO), ``analysis``.  docs/physics.md describes the physics and the terrain API.
 """
 from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
 from .model import Model

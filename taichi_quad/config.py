@@ -1,6 +1,6 @@
 """Configuration of the robot model, the physics and the LiDAR.
 
-Every physical quantity of ``../shared/SPEC.md`` (the paper in numbers) lives in
+Every physical quantity of the paper's robot (``docs/paper.md``: the paper in numbers) lives in
 :class:`ModelConfig`, with its unit in the comment beside it.  Invalid values raise
 ``ValueError`` naming the offending field, at construction time.
 
@@ -36,10 +36,10 @@ JOINT_NAMES = tuple(f"{kind}{leg}" for leg in range(N_LEGS) for kind in ("hip", 
 Q_NAMES = ("x", "y", "pitch") + JOINT_NAMES
 
 # Default neutral stance (hip, knee) in rad: feet under the hips (knee = -2 hip); see
-# bench/stance.py and the README's "Stance" section for how it was chosen.
+# bench/stance.py and docs/physics.md, "Stance", for how it was chosen.
 DEFAULT_STANCE = (0.3, -0.6)
 
-# Paper values (SPEC.md), kept here so a preset can always go back to them.
+# Paper values (docs/paper.md), kept here so a preset can always go back to them.
 PAPER_KP = 100.0  # Nm/rad, all joints
 PAPER_KD = (2.0, 1.0)  # Nms/rad, (hip, knee)
 
@@ -74,13 +74,13 @@ def _pair(value, name: str) -> Tuple[float, float]:
 
 @dataclass
 class ModelConfig:
-    """Robot, joints, contacts and time stepping.  Defaults follow SPEC.md except where noted.
+    """Robot, joints, contacts and time stepping.  Defaults follow the paper except where noted.
 
-    Departures from the paper are listed in the README; ``ModelConfig.paper()`` gives the
+    Departures from the paper are listed in docs/paper.md; ``ModelConfig.paper()`` gives the
     paper's values wherever we changed one (the PD gains).
     """
 
-    # --- body (SPEC: box 9.1 m long, 11.47 kg; thickness not given) ---
+    # --- body (paper: box 9.1 m long, 11.47 kg; thickness not given) ---
     body_length: float = 9.1  # m
     body_height: float = 1.0  # m, our choice (paper silent)
     body_mass: float = 11.47  # kg
@@ -88,7 +88,7 @@ class ModelConfig:
     hip_x: float = 4.05  # m, 0.5 m in from the ends of the body (our choice)
     hip_y: float = -0.5  # m, on the bottom face of the body (our choice)
 
-    # --- legs (SPEC: 4.9 m each; split not given -> 2.45 + 2.45) ---
+    # --- legs (paper: 4.9 m each; split not given -> 2.45 + 2.45) ---
     upper_length: float = 2.45  # m
     lower_length: float = 2.45  # m
     upper_width: float = 0.5  # m, only enters the inertia
@@ -101,7 +101,7 @@ class ModelConfig:
     joint_lower: Sequence[float] = (-1.1, -1.6)  # rad
     joint_upper: Sequence[float] = (1.1, -0.1)  # rad
     joint_speed_limit: Sequence[float] = (4.0, 6.0)  # rad/s (paper Alg. 2 clips joint speed)
-    kp: Sequence[float] = 400.0  # Nm/rad. Paper: 100 (see README "Stance"; ModelConfig.paper())
+    kp: Sequence[float] = 400.0  # Nm/rad. Paper: 100 (see docs/physics.md "Stance"; ModelConfig.paper())
     kd: Sequence[float] = (8.0, 4.0)  # Nms/rad. Paper: (2, 1)
     torque_limit: Sequence[float] = 400.0  # Nm, |tau| clamp (paper silent)
     joint_limits: bool = True  # enforce joint position limits in the simulator

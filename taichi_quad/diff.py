@@ -1,9 +1,10 @@
 """Differentiable rollouts: reverse-mode gradients through the simulator's physics.
 
-:class:`DiffSimulator` runs the equations of :class:`~taichi_quad.sim.Simulator` (it calls
-the simulator's own ``@ti.func`` stages: ``_pd``, ``_kin``, ``_blocks``, ``_link_force``, the
-contact points, ``_contact_law``, ``_free_velocity``, ``_limit_velocity`` and ``_project``) as
-small kernels per substep that write time-indexed fields, and runs their adjoints backwards:
+:class:`DiffSimulator` runs the equations of :class:`~taichi_quad.sim.Simulator`: the stage
+functions of :mod:`taichi_quad.dynamics` (``pd_torque``, ``kinematics``, ``mass_blocks``,
+``link_force``, the contact points, ``contact_law``, ``free_velocity``, ``limit_sweeps`` and
+``project``), as small kernels per substep that write time-indexed fields, and runs their
+adjoints backwards:
 
 ==================  ======================================  ==============================
 stage (forward)     computes                                adjoint
@@ -21,6 +22,9 @@ The hand-written adjoints produce dL/dM as a matrix W; one small autodiff kernel
 (``_k_mass_matrix``: sum(W * M(q, mass))) maps it onto q and the body mass.  Taichi 1.7's
 autodiff takes minutes to compile the arrowhead solve and the Gauss-Seidel limit sweeps, and
 fails on the SDF's loops; these adjoints keep the whole compile well under a minute.
+A new term in a stage of :mod:`taichi_quad.dynamics` reaches this path by itself where
+autodiff differentiates that stage; in ``free_velocity`` or ``limit_sweeps`` its adjoint here
+(``_b_free``, ``_b_limits``) must follow.
 
 Contact geometry: ``_k_geom`` evaluates the SDF once; ``_k_contact_legs/_body`` use
 ``d = d0 + n . (p - p0)`` with the stored d0, n, p0 (equal to d0 where it is evaluated).  On

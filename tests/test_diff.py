@@ -107,7 +107,7 @@ def test_input_gradients_match_finite_differences(setup, name):
 
 @pytest.mark.xfail(strict=True, reason="known bug: dL/dq0 of a robot whose feet slide from the first substep "
                    "disagrees with finite differences (qd0, targets and all parameters agree there; q0 agrees in "
-                   "flight and in sticking contact); see the README")
+                   "flight and in sticking contact); see docs/differentiable.md")
 def test_q0_gradient_while_sliding(setup):
     S = setup
     d = np.zeros_like(S["q0"])
@@ -155,7 +155,7 @@ def test_torch_front_end_matches_backward(setup):
 def test_touchdown_gradient_is_the_pieces(setup):
     """Across a touch-down the loss is piecewise smooth.  With a perturbation that keeps the
     touch-down in the same substep, AD matches finite differences; a larger one that moves it
-    shows the jump the gradient ignores (documented in the README).  Uses env 0 of the module's
+    shows the jump the gradient ignores (documented in docs/differentiable.md).  Uses env 0 of the module's
     DiffSimulator (config friction, no push): a new instance would compile every kernel again."""
     ds = setup["ds"]
     q0 = np.tile(ds.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.0045, x=0.0), (ds.n_envs, 1))

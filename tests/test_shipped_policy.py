@@ -1,5 +1,5 @@
 """Regression test: the shipped DRS policy still crosses courses on fresh seeds (neither
-training nor the README's evaluation used them), so a physics or env change that breaks it is
+training nor the documented evaluation used them), so a physics or env change that breaks it is
 caught."""
 from pathlib import Path
 

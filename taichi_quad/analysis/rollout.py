@@ -51,6 +51,18 @@ class Controller:
         return np.clip(act(self.model, self.norm, obs), -1, 1)
 
 
+def add_episode_args(ap, steps_help: str = "stop after this many steps (0: the episode's limit)"):
+    """The command-line options that pick an episode: --policy, --seed, --flat, --any-course,
+    --steps, --arch (shared by ``analysis/rollout.py`` and ``analysis/video.py``)."""
+    ap.add_argument("--policy", default=str(SHIPPED), help="checkpoint, exported policy, or random|stand")
+    ap.add_argument("--seed", type=int, default=0, help="first course seed to try")
+    ap.add_argument("--flat", action="store_true", help="flat ground instead of rough")
+    ap.add_argument("--any-course", action="store_true", help="take the first course, gap and stump or not")
+    ap.add_argument("--steps", type=int, default=0, help=steps_help)
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    return ap
+
+
 def has_gap_and_stump(terrain) -> bool:
     return len(terrain.gaps) > 0 and len(terrain.boxes) > 0
 

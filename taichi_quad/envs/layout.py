@@ -1,4 +1,4 @@
-"""The 44-D observation layout, defined once (SPEC.md "Observation").
+"""The 44-D observation layout, defined once (the paper's order; docs/paper.md).
 
 ``OBS_LAYOUT`` maps a block name to its slice; ``OBS_NAMES`` names every one of the 44
 entries.  All entries are float32, in SI units except the contact flags (0/1) and the LiDAR

@@ -30,11 +30,11 @@ over the step (displacement / 40 ms); |tau_i| is the mean over the step's 4 PD t
 chosen by ``qdd``:
 
 * ``"step"``: the change of joint speed over the policy step / 40 ms (the Box2D rebuild's
-  choice; SPEC.md);
+  choice);
 * ``"substep"``: root mean square over the step's 40 substeps of (delta qd / 1 ms), which
   includes impacts and limit stops.
 
-Departures from the literal paper (each one flag away; evidence in the README, table from
+Departures from the literal paper (each one flag away; evidence in docs/environments.md, table from
 ``python bench/reward_scales.py``):
 
 * ``velocity_floor=0.0``: the velocity term is clipped below at 0.  Literally it is negative
