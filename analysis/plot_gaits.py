@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from taichi_quad.analysis import rollout as ro
+from taichi_quad.config import JOINT_NAMES, N_JOINTS, N_LEGS
 from taichi_quad.analysis.gait import (classify_gait, gait_stats, obstacle_spans, stance_intervals,
                                        stance_swing_stats, steady_window, step_contacts, time_spans)
 
 DPI = 150
-JOINTS = [f"{k} {leg}" for leg in range(4) for k in ("hip", "knee")]
+JOINTS = [name.replace("hip", "hip ").replace("knee", "knee ") for name in JOINT_NAMES]
 LEG_COLORS = ("tab:blue", "tab:cyan", "tab:red", "tab:orange")
 
 
@@ -74,11 +75,11 @@ def fig_gait(d, path):
     name = classify_gait(stats)
     fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), gridspec_kw=dict(height_ratios=[1, 1]))
     for ax, (a, b) in zip(axes, [(t[0], t[-1]), (w0, w1)]):
-        for k in range(4):
+        for k in range(N_LEGS):
             iv = [(s, e - s) for s, e in stance_intervals(c[:, k], t) if e > a and s < b]
             ax.broken_barh(iv, (3 - k - 0.4, 0.8), color=LEG_COLORS[k])
-        ax.set_yticks(range(4))
-        ax.set_yticklabels([f"leg {k}: {ro.LEG_NAMES[k]}" for k in range(4)][::-1])
+        ax.set_yticks(range(N_LEGS))
+        ax.set_yticklabels([f"leg {k}: {ro.LEG_NAMES[k]}" for k in range(N_LEGS)][::-1])
         ax.set_xlim(a, b)
         ax.set_xlabel("time (s)")
         ax.grid(axis="x", alpha=0.3)
@@ -106,7 +107,7 @@ def fig_joints(runs, path, window=4.0):
         w0, _ = steady_window(d, window)
         sel = (t >= w0) & (t <= w0 + window)
         sel_u = sel[1:]  # commands: one per step, applied over (t[i], t[i+1])
-        for j in range(8):
+        for j in range(N_JOINTS):
             ax = axes[j, col]
             ax.step(t[1:][sel_u], d["target"][sel_u, j], where="pre", color="0.45", lw=1.2, label="command (25 Hz)")
             ax.plot(t[sel], d["q"][sel, 3 + j], color=LEG_COLORS[j // 2], lw=1.6, label="actual")
@@ -201,7 +202,7 @@ def fig_filmstrip(d, kind, path, n_snap=8):
 def fig_torque_acc(runs, path):
     plt = _plt()
     fig, axes = plt.subplots(2, len(runs), figsize=(6 * len(runs), 7), squeeze=False, sharey="row")
-    x = np.arange(8)
+    x = np.arange(N_JOINTS)
     for col, d in enumerate(runs):
         s = stance_swing_stats(d)
         for row, (key, unit) in enumerate((("torque", "mean |torque| (Nm)"), ("joint_acc", "RMS joint acc. (rad/s²)"))):

@@ -25,7 +25,7 @@ def main():
         ds = tq.DiffSimulator(n, args.substeps)
         q0 = np.tile(ds.sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.2, x=2.0), (n, 1))
         rng = np.random.default_rng(0)
-        tg = q0[None, :, 3:] + rng.normal(size=(ds.n_ticks, n, 8)) * 0.2
+        tg = q0[None, :, 3:] + rng.normal(size=(ds.n_ticks, n, tq.N_JOINTS)) * 0.2
         t0 = time.perf_counter()
         out = ds.forward(q0, None, tg)
         t1 = time.perf_counter()

@@ -59,7 +59,7 @@ def main(argv=None):
     q0 = np.tile(dsim.sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=-0.002, x=0.0), (n, 1))
     qd0 = np.zeros_like(q0)
     qd0[:, 0] = args.speed
-    targets = np.broadcast_to(q0[None, :, 3:], (dsim.n_ticks, n, 8)).copy()
+    targets = np.broadcast_to(q0[None, :, 3:], (dsim.n_ticks, n, tq.N_JOINTS)).copy()
     dsim.set_body_force(np.tile([args.push, 0.0, 0.0], (n, 1)))
 
     # the "recording": a rollout with the true parameters

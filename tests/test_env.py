@@ -37,6 +37,19 @@ def test_observation_matches_state_and_ranges():
     assert np.allclose(obs[:, 24:], env.sim.lidar())
     assert np.all(np.isfinite(obs))
     assert env.observation_space.contains(obs)
+    # the read API: a snapshot of what the observation was built from, copies
+    st = env.state()
+    assert np.allclose(st["q"], q) and np.allclose(st["qd"], qd) and np.allclose(st["lidar"], obs[:, 24:])
+    assert st["foot_contacts"].shape == (4, 4) and np.array_equal(st["foot_contacts"], obs[:, 20:24] > 0.5)
+    st["q"][:] = 0.0
+    assert not np.allclose(env.state()["q"], 0.0)
+    a = np.random.default_rng(0).uniform(-1, 1, (4, 8))
+    assert np.allclose(env.targets_to_action(env.action_to_targets(a)), a)
+    assert np.allclose(env.action_to_targets(env.stance_action), env.stance[3:])
+    batch = env.courses()
+    assert batch.n == 4 and batch[2].end_x == env.course(2).end_x
+    batch.heights[:] = 99.0
+    assert env.course(0).heights.max() < 99.0
 
 
 def test_blind_env_zeroes_lidar():

@@ -251,3 +251,16 @@ def test_passive_drop_with_joint_limits_never_gains_energy():
         worst = max(worst, float(np.max(sim.model.energy(s, sd)["total"] - E0)))
     assert touched.all()
     assert worst <= 1e-3 * np.abs(E0).max(), worst
+
+
+def test_golden_trajectory_is_reproduced():
+    """The physics reproduces a recorded trajectory (tests/golden.py), so a refactoring that
+    changes an equation, a constant or the order of a sum shows here."""
+    from golden import PATH, record
+
+    ref = np.load(PATH)
+    new = record(tq)
+    assert new["foot_contacts"].any() and not new["foot_contacts"].all()  # the robots land and move
+    np.testing.assert_allclose(new["state"], ref["state"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(new["lidar"], ref["lidar"], rtol=0, atol=1e-8)
+    assert np.array_equal(new["foot_contacts"], ref["foot_contacts"])

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+import taichi_quad as tq
 import taichi_quad.rl as ppo
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,14 +161,19 @@ def test_reward_and_env_overrides_reach_the_env():
     assert (r.mode, r.target, r.v_target, r.velocity_shape, r.velocity_floor) == ("static", "vxvy", 2.0, "quadratic", None)
     assert ec.max_episode_steps == 100 and ec.init_force == 0.0 and ec.model.kp == tq_paper_kp()
     for bad in (dict(reward_kw="nope=1"), dict(reward_kw="v_target"), dict(env_kw="reward=1"), dict(gains="soft"),
-                dict(reward_kw="velocity_shape=cubic")):
+                dict(reward_kw="velocity_shape=cubic"), dict(env_kw="course.nope=1"), dict(env_kw="model.kp=5"),
+                dict(env_kw="model.friction=-1")):
         with pytest.raises(ValueError):
             ppo.PPOConfig(**bad).validate()
+    with pytest.raises(ValueError, match="known: .*course.gap_depth"):
+        ppo.PPOConfig(env_kw="course.gap_dept=6").validate()
+    # dotted keys reach the nested configs; the rest keep their defaults
+    ec = ppo.PPOConfig(env_kw="course.gap_depth=6,course.rough=false,model.friction=1.5,lidar.max_range=25").env_config()
+    assert ec.course.gap_depth == 6.0 and not ec.course.rough and ec.model.friction == 1.5
+    assert ec.lidar.max_range == 25.0 and ec.model.kp == tq.ModelConfig().kp and ec.course.n_obstacles == 5
 
 
 def tq_paper_kp():
-    import taichi_quad as tq
-
     return tq.ModelConfig.paper().kp
 
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import taichi_quad as tq
+from taichi_quad.lidar import ray_endpoints
 from taichi_quad.terrain import height_bounds
 
 pytestmark = pytest.mark.usefixtures("f64")
@@ -118,6 +119,11 @@ def test_lidar_flat_ground_matches_analytic_distance():
     exact = np.minimum(oy / np.sin(-lc.angles_rad), lc.max_range)
     assert np.all(np.abs(d - exact) < 1e-3), np.abs(d - exact).max()
     assert np.any(exact == lc.max_range) and np.any(exact < lc.max_range)  # both cases tested
+    # the NumPy ray geometry (drawing, rendering) puts every hit on the ground
+    q, _ = sim.get_state()
+    o, ends = ray_endpoints(q[0], sim.lidar()[0], lc)
+    hit = exact < lc.max_range
+    assert np.allclose(o, q[0, :2] + np.array(lc.origin)) and np.all(np.abs(ends[hit, 1]) < 1e-3)
 
 
 def test_lidar_box_face_and_pitch():

@@ -7,6 +7,8 @@ near/far.
 """
 import numpy as np
 
+from ..config import N_JOINTS
+
 # ----------------------------------------------------------------------
 def stance_intervals(contact, t):
     """[(t_start, t_end), ...] of the runs where ``contact`` (T,) is true."""
@@ -140,7 +142,7 @@ def stance_swing_stats(d):
     out = {}
     for key, arr, f in (("torque", d["torque"], lambda v: np.mean(np.abs(v))),
                         ("joint_acc", d["joint_acc"], lambda v: np.sqrt(np.mean(v**2)))):
-        st = np.array([f(arr[contact[:, j], j]) if contact[:, j].any() else np.nan for j in range(8)])
-        sw = np.array([f(arr[~contact[:, j], j]) if (~contact[:, j]).any() else np.nan for j in range(8)])
+        st = np.array([f(arr[contact[:, j], j]) if contact[:, j].any() else np.nan for j in range(N_JOINTS)])
+        sw = np.array([f(arr[~contact[:, j], j]) if (~contact[:, j]).any() else np.nan for j in range(N_JOINTS)])
         out[key] = (st, sw)
     return out
