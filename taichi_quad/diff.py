@@ -108,6 +108,11 @@ class DiffSimulator:
         self.dt = cfg.dt
         self.np_float = self.sim.np_float
         self.serial = self.sim.serial
+        # Kernels that Taichi differentiates never run their env loop serially: with
+        # ``loop_config(serialize=True)``, Taichi 1.7's reverse mode gave env 1 of 2 a zero
+        # gradient in _k_project and a wrong one in _k_mass_matrix (tests/test_diff.py
+        # checks every env at several n_envs); the hand-written adjoints may run serially.
+        self.serial_ad = False
         self.consts = self.sim.consts  # the stages' compile-time constants (taichi_quad.dynamics)
         ncp = self.n_cp = self.consts.n_contact_points
         self.n_lp = self.consts.n_leg_points
@@ -132,6 +137,7 @@ class DiffSimulator:
         self.vlim = grad_field((T, N, N_Q))  # after the joint limits
         self.acc = ti.field(float, shape=(T, N, N_Q))  # M^-1 Q (for the solve's adjoint)
         self.was = ti.field(ti.i32, shape=(T + 1, N, ncp))  # in contact during substep s - 1
+        self.slip = ti.field(ti.i32, shape=(T + 1, N, ncp))  # ... and sliding (friction at Coulomb's cap)
         self.sd = ti.field(float, shape=(T, N, ncp))  # contact geometry: distance, normal, point
         self.sn = ti.Vector.field(2, float, shape=(T, N, ncp))
         self.sp = ti.Vector.field(2, float, shape=(T, N, ncp))
@@ -191,9 +197,12 @@ class DiffSimulator:
     def forward(self, q0, qd0=None, targets=None) -> dict:
         """Run the rollout from ``q0`` (n_envs, 11), ``qd0`` (zeros if None) with joint
         ``targets`` (n_ticks, n_envs, 8) (None: hold q0's joint angles).  Returns NumPy arrays
-        ``q``, ``qd`` (T + 1, n_envs, 11) and ``contacts`` (T, n_envs, n_contact_points) bool
-        (the point touched during substep s).  Raises ``FloatingPointError`` if the state
-        becomes non-finite, naming the env and substep."""
+        ``q``, ``qd`` (T + 1, n_envs, 11), ``contacts`` (T, n_envs, n_contact_points) bool
+        (the point touched during substep s) and ``sliding`` (same shape: it touched and its
+        friction was at Coulomb's cap).  The gradients are those of the rollout's contact
+        schedule (``contacts`` and ``sliding``): a perturbation that changes the schedule
+        crosses a kink the gradient does not see (docs/differentiable.md).  Raises
+        ``FloatingPointError`` if the state becomes non-finite, naming the env and substep."""
         N = self.n_envs
         q0 = _checks.rows("q0", q0, N, N_Q, self.np_float)
         qd0 = np.zeros_like(q0) if qd0 is None else _checks.rows("qd0", qd0, N, N_Q, self.np_float)
@@ -227,7 +236,8 @@ class DiffSimulator:
             raise FloatingPointError(f"rollout: env {e} became non-finite at substep {s} (t = {s * self.dt:.4f} s); "
                                      "lower the gains or the step, or check the inputs")
         self._forward_done = True
-        return dict(q=q, qd=qd, contacts=self.was.to_numpy()[1:].astype(bool))
+        return dict(q=q, qd=qd, contacts=self.was.to_numpy()[1:].astype(bool),
+                    sliding=self.slip.to_numpy()[1:].astype(bool))
 
     def backward(self, dq=None, dqd=None) -> dict:
         """Gradients of the loss L whose partial derivatives with respect to the stored
@@ -313,6 +323,7 @@ class DiffSimulator:
                 self.qd[0, e, i] = qd0[e, i]
             for c in range(self.n_cp):
                 self.was[0, e, c] = 0
+                self.slip[0, e, c] = 0
                 self.anchor[0, e, c] = ti.Vector([0.0, 0.0])
         for t, e, j in ti.ndrange(self.n_ticks, self.n_envs, N_JOINTS):
             self.target[t, e, j] = tg[t, e, j]
@@ -361,8 +372,9 @@ class DiffSimulator:
         n = self.sn[s, e, c]
         p0 = self.sp[s, e, c]
         d = self.sd[s, e, c] + n[0] * (p[0] - p0[0]) + n[1] * (p[1] - p0[1])
-        F, a = dyn.contact_law(self.consts, p, v, d, n, self.anchor[s, e, c], self.was[s, e, c], mu)
+        F, a, sliding = dyn.contact_law(self.consts, p, v, d, n, self.anchor[s, e, c], self.was[s, e, c], mu)
         on = self.was[s + 1, e, c] != 0
+        self.slip[s + 1, e, c] = ti.select(on, sliding, 0)
         fx = ti.select(on, F[0], 0.0)
         fy = ti.select(on, F[1], 0.0)
         Fo = ti.Vector([fx, fy])
@@ -372,7 +384,7 @@ class DiffSimulator:
     # ------------------------------------------------------------------ forward kernels
     @ti.kernel
     def _k_pd(self, tick: ti.i32, s: ti.i32):
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             for j in ti.static(range(N_JOINTS)):
@@ -408,7 +420,7 @@ class DiffSimulator:
     @ti.kernel
     def _k_contact_legs(self, s: ti.i32):
         """Leg contact forces and anchors of substep s, one thread per (env, point)."""
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e, c in ti.ndrange(self.n_envs, N_LEGS * self.n_lp):
             r0, r1, r2, p, v = self._leg_point_at(s, e, c)
             self._contact_at(s, e, c, r0, r1, r2, p, v, self.friction[e])
@@ -416,7 +428,7 @@ class DiffSimulator:
     @ti.kernel
     def _k_contact_body(self, s: ti.i32):
         """Body contact forces and anchors of substep s (body friction: the config's)."""
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e, b in ti.ndrange(self.n_envs, self.n_bp):
             r0, p, v = self._body_point_at(s, e, b)
             z = ti.Vector([0.0, 0.0])
@@ -426,7 +438,7 @@ class DiffSimulator:
     def _k_forces(self, s: ti.i32, tick: ti.i32):
         """Generalised forces of substep s: Qg[s] = (Qb (3), Qj (8), Fext (2), Text), the terms
         of :meth:`Simulator._forces` in the same order, from the contact kernels' per-point terms."""
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             mtot, Ib = self._mass_params(e)
@@ -501,7 +513,7 @@ class DiffSimulator:
     @ti.kernel
     def _k_project(self, s: ti.i32):
         """Positions and the momentum-consistent base velocity: q[s + 1], qd[s + 1]."""
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e in range(self.n_envs):
             q, qd = self._state(s, e)
             mtot, Ib = self._mass_params(e)
@@ -517,7 +529,7 @@ class DiffSimulator:
     def _k_mass_matrix(self, s: ti.i32):
         """mw = sum(Wb * M's structural entries at q[s], mass); its autodiff maps dL/dM onto
         q[s] and the body mass."""
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=self.serial_ad)
         for e in range(self.n_envs):
             q, _qd = self._state(s, e)
             A, B, D = self._blocks_at(q, e)

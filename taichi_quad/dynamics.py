@@ -281,7 +281,7 @@ def contact_law(P: ti.template(), p, v, d, n, a_prev, was, mu):
     outward normal n: a normal spring-damper (force >= 0) and a tangential stick spring
     from the anchor (``a_prev`` when the point was already in contact, else p itself) capped
     by Coulomb's ``mu`` * f_n; sliding, the stick spring stretches no further than Coulomb
-    allows.  Returns (force, new anchor)."""
+    allows.  Returns (force, new anchor, sliding: 1 where Coulomb's cap holds the friction)."""
     vn = v[0] * n[0] + v[1] * n[1]
     fn = ti.max(-P.contact_stiffness * d - P.contact_damping * vn, 0.0)
     tx = n[1]
@@ -293,7 +293,8 @@ def contact_law(P: ti.template(), p, v, d, n, a_prev, was, mu):
     fmax = mu * fn
     ft = ti.min(ti.max(ft0, -fmax), fmax)
     s = ti.select(ft != ft0, -ft / P.friction_stiffness, s0)
-    return ti.Vector([fn * n[0] + ft * tx, fn * n[1] + ft * ty]), ti.Vector([p[0] - s * tx, p[1] - s * ty])
+    return (ti.Vector([fn * n[0] + ft * tx, fn * n[1] + ft * ty]), ti.Vector([p[0] - s * tx, p[1] - s * ty]),
+            ti.select(ft != ft0, 1, 0))
 
 
 # ----------------------------------------------------------------------------- the solve

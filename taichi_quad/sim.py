@@ -479,7 +479,7 @@ class Simulator:
             d, n = self.terrain.sdf(e, p)
             if d < 0.0:
                 touching = 1
-                F, a = dyn.contact_law(self.consts, p, v, d, n, self.anchor[e, c], self.in_contact[e, c], mu)
+                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, self.anchor[e, c], self.in_contact[e, c], mu)
                 self.anchor[e, c] = a
                 self.in_contact[e, c] = 1
                 self.contact_force[e, c] = F
