@@ -113,19 +113,66 @@ def _params(model):
     return torch.cat([p.detach().flatten() for p in model.parameters()])
 
 
-def test_resume_continues_exactly(tmp_path):
+TIMING = ("wall_s", "collect_s", "update_s", "steps_per_s")
+
+
+def _same_rows(a, b):
+    return {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
+
+
+def test_sigkill_then_resume_continues_exactly(tmp_path):
+    """A run killed with SIGKILL at a random moment resumes from its newest complete checkpoint
+    (a half-written one and a torn metrics line are ignored), and the resumed run's parameters
+    and metrics rows equal those of a run that was never interrupted."""
+    argv = ["--envs", "8", "--rollout-steps", "8", "--hidden", "32", "32", "--checkpoint-every", "2",
+            "--progress", "false", "--out-dir", str(tmp_path)]
     per_iter = 64
-    full = ppo.Trainer(_quad_cfg(tmp_path, "full", 4 * per_iter))
+    p = subprocess.Popen([sys.executable, str(ROOT / "rl" / "ppo.py"), *argv, "--total-steps", "10000000",
+                          "--run-name", "killed"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    run = tmp_path / "killed"
+    metrics = run / "metrics.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < 300 and not (metrics.exists() and metrics.read_text().count("\n") >= 3):
+        time.sleep(0.05)
+    time.sleep(np.random.default_rng().uniform(0.0, 0.3))  # a random moment after a checkpoint
+    p.kill()
+    p.wait(timeout=60)
+    assert p.returncode == -signal.SIGKILL
+    k = ppo.load_checkpoint(ppo.find_resumable(run))["iteration"]
+    assert k >= 2 and k % 2 == 0
+    # a crash in the middle of writing: a torn metrics line, a half-written newer checkpoint
+    with open(metrics, "a") as f:
+        f.write('{"iteration": 9999, "global_st')
+    (run / "checkpoints" / f"iter_{k + 2:05d}.pt").write_bytes(b"PK\x03\x04 half")
+    (run / "checkpoints" / f".last.pt.{p.pid}.tmp").write_bytes(b"PK\x03\x04 half")
+    assert ppo.find_resumable(run).name in ("last.pt", f"iter_{k:05d}.pt")
+    total = (k + 3) * per_iter
+    r = subprocess.run([sys.executable, str(ROOT / "rl" / "ppo.py"), *argv, "--total-steps", str(total),
+                        "--resume", str(run)], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    resumed = ppo.load_checkpoint(run / "checkpoints" / "last.pt")
+    assert resumed["iteration"] == k + 3
+    rows = [json.loads(l) for l in metrics.read_text().splitlines()]
+    assert [m["iteration"] for m in rows] == list(range(1, k + 4))  # no torn, lost or duplicated rows
+    # the same run, never interrupted (in this process: same seed, same numbers)
+    full = ppo.Trainer(ppo.parse_config([*argv, "--total-steps", str(total), "--run-name", "full"]))
     full.train(tmp_path / "full")
-    first = ppo.Trainer(_quad_cfg(tmp_path, "part", 2 * per_iter))
-    first.train(tmp_path / "part")
-    ck = tmp_path / "part" / "checkpoints" / "last.pt"
-    resumed = ppo.Trainer(_quad_cfg(tmp_path, "part", 4 * per_iter, resume=str(ck)))
-    assert resumed.iteration == 2
-    resumed.train(tmp_path / "part")
-    assert resumed.iteration == 4 and resumed.global_step == full.global_step
-    assert torch.equal(_params(resumed.model), _params(full.model))
-    assert np.allclose(resumed.norm.mean, full.norm.mean)
+    assert full.iteration == k + 3
+    ref = {k2: v for k2, v in full.model.state_dict().items()}
+    assert all(torch.equal(resumed["model"][n], ref[n]) for n in ref)
+    assert np.array_equal(resumed["obs_norm"]["mean"], full.norm.mean)
+    full_rows = [json.loads(l) for l in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    assert len(full_rows) == len(rows) and all(_same_rows(a, b) for a, b in zip(rows, full_rows))
+    # TensorBoard: the resumed writer purged the steps after the checkpoint (no duplicate step)
+    assert len(list(run.glob("events.out.tfevents.*"))) == 2
+
+
+def test_reconcile_metrics_keeps_one_row_per_iteration(tmp_path):
+    f = tmp_path / "metrics.jsonl"
+    f.write_text("".join(json.dumps(dict(iteration=i, x=i)) + "\n" for i in (1, 2, 3, 2, 3, 4)) + '{"iterat')
+    assert ppo.reconcile_metrics(f, 3) == 4
+    assert [json.loads(l)["iteration"] for l in f.read_text().splitlines()] == [1, 2, 3]
+    assert ppo.reconcile_metrics(f, 3) == 0
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path):

@@ -15,12 +15,12 @@ The trainer depends on the env only through the Gymnasium vector API, plus
 :meth:`taichi_quad.envs.EnvConfig.from_overrides` for the taichi_quad env options.
 """
 from .algorithm import PPO, adapt_kl_coeff, adapt_lr, gaussian_kl, value_loss
-from .checkpoint import export_policy, load_checkpoint, save_checkpoint
+from .checkpoint import export_policy, find_resumable, load_checkpoint, save_checkpoint
 from .config import PPOConfig, PRESETS, parse_config
 from .networks import ActorCritic, RunningNorm
-from .runner import Trainer, main
+from .runner import Trainer, main, reconcile_metrics
 from .storage import gae
 
 __all__ = ["PPOConfig", "PRESETS", "parse_config", "ActorCritic", "RunningNorm", "gae", "PPO", "adapt_kl_coeff",
            "adapt_lr", "gaussian_kl", "value_loss", "Trainer", "main", "save_checkpoint", "load_checkpoint",
-           "export_policy"]
+           "export_policy", "find_resumable", "reconcile_metrics"]

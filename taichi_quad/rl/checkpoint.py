@@ -3,7 +3,8 @@
 A checkpoint holds the config, the networks, the optimiser, the observation normaliser, the
 KL coefficient and learning rate, the RNG states and, for taichi_quad envs, the complete env
 state (robots, terrains, episode counters, course pool).  Files are written to a temporary
-name and renamed, so a reader never sees a half-written one.
+name, flushed to disk (fsync) and renamed, so a reader never sees a half-written one, even after
+a SIGKILL or a power cut; :func:`find_resumable` picks the newest complete checkpoint of a run.
 """
 import dataclasses
 import os
@@ -24,10 +25,60 @@ RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "r
 
 def _atomic_save(obj, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)  # never a half-written checkpoint
+    _fsync_dir(path.parent)
     return path
+
+
+def _fsync_dir(d: Path):
+    try:
+        fd = os.open(d, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _readable(path: Path):
+    try:
+        d = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:
+        return None
+    ok = isinstance(d, dict) and d.get("version") == CKPT_VERSION and "model" in d and d.get("kind") != "policy"
+    return d if ok else None
+
+
+def find_resumable(path) -> Path:
+    """The checkpoint to resume from: ``path`` itself if it is a file; for a run folder
+    (``runs/<name>``) or its ``checkpoints/`` folder, the complete checkpoint with the highest
+    iteration (``last.pt`` or ``iter_*.pt``; temporary files and unreadable ones are skipped,
+    with a note on stderr)."""
+    import sys
+
+    path = Path(path)
+    if path.is_file() or not path.exists():
+        return path
+    d = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    best, best_it = None, -1
+    for f in sorted(d.glob("*.pt")):
+        ck = _readable(f)
+        if ck is None:
+            print(f"note: skipping {f}: not a complete checkpoint", file=sys.stderr)
+            continue
+        if ck["iteration"] > best_it:
+            best, best_it = f, ck["iteration"]
+    if best is None:
+        raise SystemExit(f"error: no complete checkpoint in {d}")
+    return best
 
 
 def save_checkpoint(path, trainer) -> Path:

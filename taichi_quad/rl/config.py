@@ -69,7 +69,7 @@ class PPOConfig:
     run_name: str = ""
     out_dir: str = "runs"
     checkpoint_every: int = 25
-    resume: str = ""
+    resume: str = ""  # a checkpoint file, or a run folder: its newest complete checkpoint
     progress: bool = True
 
     @property

@@ -21,7 +21,7 @@ import torch
 
 from ..provenance import git_commit
 from .algorithm import PPO
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import find_resumable, load_checkpoint, save_checkpoint
 from .config import PPOConfig, parse_config
 from .env import make_env
 from .networks import ActorCritic, RunningNorm
@@ -52,6 +52,7 @@ class Trainer:
         self.cfg = cfg
         self.resumed = None
         if cfg.resume:
+            cfg.resume = str(find_resumable(cfg.resume))
             self.resumed = load_checkpoint(cfg.resume, cfg)
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
@@ -167,7 +168,13 @@ class Trainer:
         (run_dir / "config.json").write_text(json.dumps(dict(config=dataclasses.asdict(cfg),
                                                              git_commit=git_commit(short=False),
                                                              started=time.strftime("%Y-%m-%d %H:%M:%S")), indent=1))
-        writer = SummaryWriter(str(run_dir))
+        # a resumed run continues the log of its checkpoint: rows past the checkpoint's iteration
+        # (written before a crash) and a torn last line are dropped, TensorBoard events too
+        if self.resumed is not None:
+            reconcile_metrics(run_dir / "metrics.jsonl", self.iteration)
+            writer = SummaryWriter(str(run_dir), purge_step=self.global_step + 1)
+        else:
+            writer = SummaryWriter(str(run_dir))
         metrics_f = open(run_dir / "metrics.jsonl", "a")
         ckpt_dir = run_dir / "checkpoints"
         per_iter = cfg.steps_per_env * cfg.envs
@@ -202,6 +209,7 @@ class Trainer:
                          fall_rate=float(np.mean(w["fell"])) if w["fell"] else None, **st, **terms)
                 metrics_f.write(json.dumps(m) + "\n")
                 metrics_f.flush()
+                os.fsync(metrics_f.fileno())
                 for k, v in m.items():
                     if isinstance(v, (int, float)) and v is not None and k != "iteration":
                         writer.add_scalar(k, v, self.global_step)
@@ -225,10 +233,39 @@ class Trainer:
         return ckpt_dir / "last.pt"
 
 
+def reconcile_metrics(path: Path, iteration: int) -> int:
+    """Make ``metrics.jsonl`` end at ``iteration`` (the checkpoint a run resumes from): keep
+    the complete rows with iteration <= it, one per iteration (the last one written), in order;
+    drop a torn last line and rows a killed run wrote after its checkpoint.  Rewritten
+    atomically.  Returns the number of lines dropped."""
+    if not path.is_file():
+        return 0
+    rows, dropped = {}, 0
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+            it = int(r["iteration"])
+        except (ValueError, KeyError, TypeError):
+            dropped += 1
+            continue
+        if it > iteration:
+            dropped += 1
+            continue
+        dropped += it in rows
+        rows[it] = line
+    if dropped:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(rows[k] + "\n" for k in sorted(rows)))
+        os.replace(tmp, path)
+        print(f"resume: {path} now ends at iteration {iteration} ({dropped} line(s) after the checkpoint or torn "
+              "dropped)")
+    return dropped
+
+
 def run_dir_for(cfg: PPOConfig) -> Path:
     """``runs/<name>/``: the resumed checkpoint's run, or a new one named by the config and time."""
     if cfg.resume:
-        return Path(cfg.resume).resolve().parent.parent
+        return find_resumable(cfg.resume).resolve().parent.parent
     name = cfg.run_name or f"{cfg.env_id.replace('/', '_')}_{cfg.preset}_{time.strftime('%Y%m%d-%H%M%S')}"
     return Path(cfg.out_dir) / name
 
