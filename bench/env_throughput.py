@@ -35,7 +35,7 @@ def main():
     res = bench_start(args)
     n = args.envs
     rng = np.random.default_rng(0)
-    env = tq.QuadVecEnv(num_envs=n)
+    env = tq.QuadVecEnv(num_envs=n, autoreset_mode="same_step")
     env.reset(seed=0)
     for _ in range(125):  # 5 s simulated warm-up to a steady mix of episodes
         env.step(rng.uniform(-1, 1, (n, N_JOINTS)).astype(np.float32))

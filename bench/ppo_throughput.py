@@ -58,7 +58,7 @@ def main():
 
         torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # as our Trainer
         cfg = preset_config("parallel", envs=args.envs)
-        env = tq.QuadVecEnv(num_envs=args.envs, **env_kwargs(cfg))
+        env = tq.QuadVecEnv(num_envs=args.envs, autoreset_mode="same_step", **env_kwargs(cfg))
         times = rsl_rl_adapter.run_iterations(env, cfg, args.iterations)[1:]
         per_iter = cfg.steps_per_env * cfg.envs
         c = float(np.mean([t[0] for t in times]))

@@ -44,7 +44,7 @@ def main():
     ap.add_argument("--envs", type=int, default=64)
     args = ap.parse_args()
     head = bench_start(args)
-    env = tq.QuadVecEnv(num_envs=args.envs, reward=RewardConfig.paper())
+    env = tq.QuadVecEnv(num_envs=args.envs, reward=RewardConfig.paper(), autoreset_mode="same_step")
     literal = RewardConfig.paper(mode="drs")
     default = RewardConfig(mode="drs")
     rows = []

@@ -23,7 +23,7 @@ def test_layout_is_44_named_entries():
 
 
 def test_observation_matches_state_and_ranges():
-    env = tq.QuadVecEnv(num_envs=4)
+    env = tq.QuadVecEnv(num_envs=4, autoreset_mode="same_step")
     obs, _ = env.reset(seed=1)
     for _ in range(10):
         obs, *_ = env.step(env.action_space.sample())
@@ -53,14 +53,14 @@ def test_observation_matches_state_and_ranges():
 
 
 def test_blind_env_zeroes_lidar():
-    env = tq.QuadVecEnv(num_envs=2, blind=True)
+    env = tq.QuadVecEnv(num_envs=2, blind=True, autoreset_mode="same_step")
     obs, _ = env.reset(seed=0)
     obs, *_ = env.step(env.action_space.sample())
     assert np.all(obs[:, 24:] == 0.0)
 
 
 def test_action_maps_affinely_onto_joint_limits():
-    env = tq.QuadVecEnv(num_envs=3)
+    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
     env.reset(seed=0)
     a = np.stack([-np.ones(8), np.zeros(8), np.ones(8)]).astype(np.float32)
     env.step(a)
@@ -138,7 +138,7 @@ def test_baseline_reward_is_bipedal_walkers():
 
 def test_reward_modes_selectable_by_name_and_bad_names_rejected():
     for mode in ("drs", "drs-table", "static", "baseline"):
-        env = tq.QuadVecEnv(num_envs=2, reward=mode)
+        env = tq.QuadVecEnv(num_envs=2, reward=mode, autoreset_mode="same_step")
         assert env.config.reward.mode == mode
     with pytest.raises(ValueError, match="reward"):
         tq.QuadVecEnv(num_envs=2, reward="nope")
@@ -150,7 +150,7 @@ def test_reward_modes_selectable_by_name_and_bad_names_rejected():
 def test_default_reward_does_not_teach_falling(mode):
     """Living must beat falling for untrained (random) and standing behaviour: with gamma 0.99
     the break-even per-step reward is -300 (1 - 0.99) = -3.  The literal paper reward fails."""
-    env = tq.QuadVecEnv(num_envs=16, reward=mode)
+    env = tq.QuadVecEnv(num_envs=16, reward=mode, autoreset_mode="same_step")
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     per_step = {}
@@ -162,7 +162,7 @@ def test_default_reward_does_not_teach_falling(mode):
             rs.append(r[~info["fell"]])
         per_step[kind] = float(np.concatenate(rs).mean())
     assert per_step["random"] > -3.0 and per_step["stand"] > -3.0, per_step
-    paper = tq.QuadVecEnv(num_envs=16, reward=RewardConfig.paper(mode=mode))
+    paper = tq.QuadVecEnv(num_envs=16, reward=RewardConfig.paper(mode=mode), autoreset_mode="same_step")
     paper.reset(seed=0)
     rs = [paper.step(_stance_action(paper))[1] for _ in range(20)]
     assert np.mean(rs) < -3.0  # standing still under the literal reward: falling is "cheaper"
@@ -170,7 +170,7 @@ def test_default_reward_does_not_teach_falling(mode):
 
 # ---------------------------------------------------------------- termination
 def _env_with_terrain(terrain, **kw):
-    env = tq.QuadVecEnv(num_envs=1, **kw)
+    env = tq.QuadVecEnv(num_envs=1, **kw, autoreset_mode="same_step")
     env.reset(seed=0)
     env.set_course(terrain)
     assert env.course(0).end_x == terrain.end_x and np.array_equal(env.course(0).gaps, terrain.gaps)
@@ -208,7 +208,7 @@ def test_success_at_the_end_line():
 
 
 def test_truncation_at_time_limit_counts_as_failure_not_fall():
-    env = tq.QuadVecEnv(num_envs=2, max_episode_steps=5, rough=False)
+    env = tq.QuadVecEnv(num_envs=2, max_episode_steps=5, rough=False, autoreset_mode="same_step")
     env.reset(seed=0)
     for i in range(5):
         obs, r, term, trunc, info = env.step(_stance_action(env))
@@ -220,7 +220,7 @@ def test_truncation_at_time_limit_counts_as_failure_not_fall():
 
 # ---------------------------------------------------------------- autoreset / API contract
 def test_same_step_autoreset_final_obs_and_masks():
-    env = tq.QuadVecEnv(num_envs=3, max_episode_steps=4)
+    env = tq.QuadVecEnv(num_envs=3, max_episode_steps=4, autoreset_mode="same_step")
     assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
     obs, _ = env.reset(seed=3)
     for _ in range(3):
@@ -256,7 +256,7 @@ def test_check_env_and_registered_ids():
 
 
 def test_gymnasium_episode_statistics_wrapper_works():
-    vec = gym.wrappers.vector.RecordEpisodeStatistics(tq.QuadVecEnv(num_envs=2, max_episode_steps=3))
+    vec = gym.wrappers.vector.RecordEpisodeStatistics(tq.QuadVecEnv(num_envs=2, max_episode_steps=3, autoreset_mode="same_step"))
     vec.reset(seed=0)
     for _ in range(3):
         *_, info = vec.step(vec.action_space.sample())
@@ -273,7 +273,7 @@ def test_gymnasium_episode_statistics_wrapper_works():
     ([["a"] * 8] * 3, "dtype"),
 ])
 def test_bad_actions_raise_without_state_change(bad, match):
-    env = tq.QuadVecEnv(num_envs=3)
+    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
     env.reset(seed=0)
     env.step(env.action_space.sample())
     before = env.sim.get_state()
@@ -286,7 +286,7 @@ def test_bad_actions_raise_without_state_change(bad, match):
 
 
 def test_blowup_in_one_env_resets_it_and_flags_it():
-    env = tq.QuadVecEnv(num_envs=3)
+    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
     env.reset(seed=0)
     q, qd = env.sim.get_state()
     qd[1, 2] = 1e5  # sabotage env 1
@@ -303,7 +303,7 @@ def test_blowup_in_one_env_resets_it_and_flags_it():
 
 def test_same_seed_same_trajectory():
     def run(seed):
-        env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20)
+        env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20, autoreset_mode="same_step")
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(7)
         out = [obs]

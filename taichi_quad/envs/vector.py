@@ -1,10 +1,23 @@
 """The natively batched Gymnasium vector env over the Taichi simulator.
 
-``QuadVecEnv`` follows Gymnasium 1.x's VectorEnv contract: ``metadata["autoreset_mode"]`` is
-``AutoresetMode.SAME_STEP`` (a finished env is reset inside the same ``step``: the returned
-observation is the new episode's first one, the true last one is in ``infos["final_obs"]``
-with the mask ``infos["_final_obs"]``, and ``infos["final_info"]`` holds the final step's info),
-and every info value is an array of shape (num_envs, ...) with a boolean ``"_key"`` mask.
+``QuadVecEnv`` follows Gymnasium 1.x's VectorEnv contract in each of its three autoreset modes,
+chosen with ``autoreset_mode=`` (an ``AutoresetMode`` or its name; the instance's
+``metadata["autoreset_mode"]`` says which):
+
+* ``NEXT_STEP`` (the default, Gymnasium's own for vector envs, the one all of its vector
+  wrappers accept): the step that ends an episode returns its true last observation; the next
+  ``step`` resets that env instead of stepping it (its action is ignored) and returns the new
+  episode's first observation with reward 0 and terminated = truncated = False.
+* ``SAME_STEP`` (what our PPO uses: no wasted step): a finished env is reset inside the same
+  ``step``; the returned observation is the new episode's first one, the true last one is in
+  ``infos["final_obs"]`` with the mask ``infos["_final_obs"]``, and ``infos["final_info"]``
+  holds the final step's info (plus ``episode_return`` and ``episode_length``).
+* ``DISABLED``: nothing resets by itself; ``reset(options={"reset_mask": mask})`` resets the
+  envs of a boolean (num_envs,) mask, and stepping a finished env without that is an error.
+
+Every info value is an array of shape (num_envs, ...) with a boolean ``"_key"`` mask; in
+``NEXT_STEP`` and ``DISABLED`` the step that ends an episode also reports ``episode_return``
+and ``episode_length`` for the envs it ended.
 
 **Observation** (44,) float32, layout in :mod:`taichi_quad.envs.layout`: body pitch, pitch
 rate, vx, vy; angle and velocity of each joint (hip0, knee0, ..., knee3); the 4 lower-leg
@@ -70,15 +83,31 @@ def _check_actions(actions, n) -> np.ndarray:
     return np.clip(a.astype(np.float64), -1.0, 1.0)
 
 
+def _autoreset_mode(mode, autoreset: bool) -> AutoresetMode:
+    if mode is None:
+        return AutoresetMode.NEXT_STEP if autoreset else AutoresetMode.DISABLED
+    if isinstance(mode, AutoresetMode):
+        return mode
+    if isinstance(mode, str):
+        key = mode.strip().upper().replace("-", "_")
+        if key in AutoresetMode.__members__:
+            return AutoresetMode[key]
+        for m in AutoresetMode:
+            if m.value == mode:
+                return m
+    raise ValueError(f"autoreset_mode: expected one of {[m.name for m in AutoresetMode]} (an AutoresetMode or its "
+                     f"name), got {mode!r}")
+
+
 class QuadVecEnv(VectorEnv):
     """``num_envs`` quadrupeds in one object (see the module docstring for the contract)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
                  config: Optional[EnvConfig] = None, render_mode: Optional[str] = None, render_env: int = 0,
                  render_size=(600, 400), arch: Optional[str] = None, blind: Optional[bool] = None,
-                 max_episode_steps: Optional[int] = None, autoreset: bool = True):
+                 max_episode_steps: Optional[int] = None, autoreset: bool = True, autoreset_mode=None):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         cfg = config if config is not None else EnvConfig()
@@ -93,7 +122,11 @@ class QuadVecEnv(VectorEnv):
         self.render_env = int(render_env)
         if not 0 <= self.render_env < self.num_envs:
             raise ValueError(f"render_env: must be in [0, {self.num_envs})")
-        self.autoreset = bool(autoreset)
+        # ``autoreset=False`` (older spelling) means DISABLED; an explicit autoreset_mode wins
+        self.autoreset_mode = _autoreset_mode(autoreset_mode, autoreset)
+        self.metadata = dict(type(self).metadata, autoreset_mode=self.autoreset_mode)
+        self.autoreset = self.autoreset_mode != AutoresetMode.DISABLED
+        self._pending = np.zeros(num_envs, bool)  # NEXT_STEP: reset at the next step; DISABLED: ended
         self.sim = Simulator(self.num_envs, cfg.model, lidar=cfg.lidar, terrain_samples=cfg.course.n_samples,
                              max_boxes=max(1, cfg.course.n_obstacles), max_gaps=max(1, cfg.course.n_obstacles))
         lo = np.full(OBS_DIM, -np.inf, np.float32)
@@ -126,14 +159,30 @@ class QuadVecEnv(VectorEnv):
 
     # ------------------------------------------------------------------
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Reset every env onto a fresh course, or with ``options={"reset_mask": mask}`` (a
+        boolean (num_envs,) array) only the masked envs, the others left as they are."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"reset: unknown options {sorted(options)} (known: reset_mask)")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+                raise ValueError(f"reset_mask: expected a bool array of shape ({self.num_envs},), "
+                                 f"got {mask.dtype} {mask.shape}")
+            if not self._ready:
+                raise RuntimeError("reset_mask: call reset() without a mask first")
         super().reset(seed=seed)
         if seed is not None or self._pool is None:
             self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
-        ids = np.arange(self.num_envs)
+        ids = np.arange(self.num_envs) if mask is None else np.nonzero(mask)[0]
         self._reset_idx(ids)
+        self._pending[ids] = False
         self._ready = True
-        obs = self._observe(self.sim.lidar()).copy()
-        info = {"x": self._q[:, 0].copy(), "_x": np.ones(self.num_envs, bool)}
+        obs = self._observe(self.sim.lidar(env_ids=ids if mask is not None else None),
+                            rows=ids if mask is not None else slice(None)).copy()
+        m = np.ones(self.num_envs, bool) if mask is None else mask.copy()
+        info = {"x": self._q[:, 0].copy(), "_x": m}
         return obs, info
 
     def _reset_idx(self, ids):
@@ -179,6 +228,12 @@ class QuadVecEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         a = _check_actions(actions, self.num_envs)
         n = self.num_envs
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED and self._pending.any():
+            e = np.nonzero(self._pending)[0]
+            raise RuntimeError(f"env(s) {e.tolist()} ended and autoreset is DISABLED: reset them first with "
+                               f"reset(options={{'reset_mask': mask}})")
+        pending = self._pending.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, bool)
         x0 = self._q[:, 0].copy()
         y0 = self._q[:, 1].copy()
         pitch0 = self._q[:, 2].copy()
@@ -200,6 +255,10 @@ class QuadVecEnv(VectorEnv):
         success = (self._q[:, 0] > end_x) & ~fell & ~blow
         terminated = fell | success
         truncated = ((self._t >= self.config.max_episode_steps) & ~terminated) | blow
+        if pending.any():  # NEXT_STEP: these envs are reset by this step, not stepped
+            terminated &= ~pending
+            truncated &= ~pending
+            blow = blow & ~pending
         # ---- reward ----
         dt = self.sim.config.step_dt
         rc = self.config.reward
@@ -212,7 +271,7 @@ class QuadVecEnv(VectorEnv):
                              tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
                              fell=fell, success=success)
         for k in terms:
-            terms[k] = np.where(blow, 0.0, terms[k])
+            terms[k] = np.where(blow | pending, 0.0, terms[k])
         reward = total(terms)
         self._ret += reward
         ones = np.ones(n, bool)
@@ -223,13 +282,27 @@ class QuadVecEnv(VectorEnv):
         }
         for k, v in terms.items():
             info[f"reward_{k}"] = v
+        stepped = ~pending
         for k in list(info):
-            info[f"_{k}"] = ones
+            info[f"_{k}"] = stepped.copy() if pending.any() else ones
         done = terminated | truncated
         obs = self._observe(self.sim.lidar())
         if blow.any():
             self.blowup_count += int(blow.sum())
-        if done.any() and self.autoreset:
+        if mode != AutoresetMode.SAME_STEP and done.any():
+            info["episode_return"] = np.where(done, self._ret, 0.0)
+            info["episode_length"] = np.where(done, self._t, 0)
+            info["_episode_return"] = done.copy()
+            info["_episode_length"] = done.copy()
+        if pending.any():
+            ids = np.nonzero(pending)[0]
+            self._reset_idx(ids)
+            obs = self._observe(self.sim.lidar(env_ids=ids), rows=ids)
+            info["x"][ids] = self._q[ids, 0]
+            info["_x"][:] = True
+        if mode != AutoresetMode.SAME_STEP:
+            self._pending = done.copy()
+        if done.any() and mode == AutoresetMode.SAME_STEP:
             ids = np.nonzero(done)[0]
             info["final_obs"] = obs.copy()
             info["_final_obs"] = done.copy()
@@ -259,7 +332,7 @@ class QuadVecEnv(VectorEnv):
             obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
             rng=self.np_random.bit_generator.state, blowup_count=self.blowup_count,
             pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in _TERRAIN_FIELDS},
-            pool_next=pool._next,
+            pool_next=pool._next, pending=self._pending.copy(),
         )
 
     def set_state_dict(self, d: dict) -> None:
@@ -281,6 +354,7 @@ class QuadVecEnv(VectorEnv):
         if d["pool_batch"] is not None:
             self._pool._batch = TerrainBatch(**{f: v.copy() for f, v in d["pool_batch"].items()})
         self._pool._next = d["pool_next"]
+        self._pending = d.get("pending", np.zeros(self.num_envs, bool)).copy()
 
     # ------------------------------------------------------------------ public read API
     def state(self) -> dict:

@@ -7,6 +7,7 @@
   penalty and adaptive learning rate);
 * :mod:`~taichi_quad.rl.runner`: the training loop, logging and the ``rl/ppo.py`` entry point;
 * :mod:`~taichi_quad.rl.checkpoint`: checkpoints (exact resume) and exported policies;
+* :mod:`~taichi_quad.rl.export`: deployment export (ONNX, TorchScript), normaliser folded in;
 * :mod:`~taichi_quad.rl.evaluate`: deterministic evaluation on fresh courses;
 * :mod:`~taichi_quad.rl.env`: building the env a config names.
 

@@ -17,7 +17,9 @@ def make_env(cfg: PPOConfig):
         from ..envs.vector import ensure_taichi
 
         ensure_taichi(cfg.arch)  # the entry point initialises Taichi; library callers may have already
-        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, **env_kwargs(cfg))
+        # SAME_STEP: the trainer bootstraps truncated episodes from infos["final_obs"] and wastes no step
+        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+                            **env_kwargs(cfg))
     # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
     env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
                        vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))

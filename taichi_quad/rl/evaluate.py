@@ -61,7 +61,7 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
     """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``."""
     import taichi_quad as tq
 
-    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, **env_kwargs(cfg))
+    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, autoreset_mode="same_step", **env_kwargs(cfg))
     obs, _ = env.reset(seed=seed)
     terrains = [env.course(i) for i in range(episodes)]  # before any autoreset replaces them
     done = np.zeros(episodes, bool)
