@@ -11,7 +11,7 @@ class QuadEnv(gym.Env):
     """One quadruped; same observation, action, reward and termination as :class:`QuadVecEnv`
     (see its docstring).  Call ``reset()`` after an episode ends.  Info values are scalars."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
 
     def __init__(self, render_mode: Optional[str] = None, **kwargs):
         kwargs.pop("num_envs", None)

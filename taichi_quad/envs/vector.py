@@ -102,7 +102,7 @@ def _autoreset_mode(mode, autoreset: bool) -> AutoresetMode:
 class QuadVecEnv(VectorEnv):
     """``num_envs`` quadrupeds in one object (see the module docstring for the contract)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array", "human"], "render_fps": 25}
 
     def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
                  config: Optional[EnvConfig] = None, render_mode: Optional[str] = None, render_env: int = 0,
@@ -143,7 +143,13 @@ class QuadVecEnv(VectorEnv):
         self.joint_hi = np.array(cfg.model.joint_upper)
         self.stance = self.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.01, x=cfg.start_x)
         self.blowup_count = 0
-        self._renderer = Renderer(*render_size) if render_mode == "rgb_array" else None
+        self._renderer = Renderer(*render_size) if render_mode is not None else None
+        self._window = None
+        if render_mode == "human":  # fail now, with the hint, rather than at the first frame
+            from .viewer import Window
+
+            self._window = Window(*render_size, title=f"taichi_quad: env {self.render_env}",
+                                  fps=self.metadata["render_fps"])
         self._ready = False
         n = self.num_envs
         self._t = np.zeros(n, np.int64)
@@ -183,6 +189,8 @@ class QuadVecEnv(VectorEnv):
                             rows=ids if mask is not None else slice(None)).copy()
         m = np.ones(self.num_envs, bool) if mask is None else mask.copy()
         info = {"x": self._q[:, 0].copy(), "_x": m}
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def _reset_idx(self, ids):
@@ -317,6 +325,8 @@ class QuadVecEnv(VectorEnv):
             # ---- reset finished envs, then observe them anew ----
             self._reset_idx(ids)
             obs = self._observe(self.sim.lidar(env_ids=ids), rows=ids)
+        if self.render_mode == "human":
+            self.render()
         return obs.copy(), reward.astype(np.float64), terminated, truncated, info
 
     # ------------------------------------------------------------------
@@ -403,10 +413,21 @@ class QuadVecEnv(VectorEnv):
             getattr(b, f)[ids] = getattr(batch, f)
 
     def render(self):
-        if self.render_mode != "rgb_array":
+        """``rgb_array``: the frame of env ``render_env`` (H, W, 3) uint8; ``human``: show it in
+        the window (called by every step and reset) and return None."""
+        if self.render_mode is None or self._terrain is None:
             return None
         e = self.render_env
-        return self._renderer.render(self._terrain[e], self.sim.model, self._q[e], self._last_lidar[e], self.config.lidar)
+        frame = self._renderer.render(self._terrain[e], self.sim.model, self._q[e], self._last_lidar[e], self.config.lidar)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is not None and not self._window.closed:
+            self._window.events()
+            self._window.show(frame, [f"env {e}  step {int(self._t[e])}  x {self._q[e, 0]:.1f} m"])
+        return None
 
     def close(self, **kwargs):
         self._ready = False
+        if self._window is not None:
+            self._window.close()
+            self._window = None
