@@ -45,6 +45,7 @@ def test_next_step_is_the_default_and_gymnasiums_wrappers_stack():
     last0 = raw._obs[0].copy()
     obs, r, term, trunc, info = vec.step(_actions(rng))  # step 2: env 0 is reset, not stepped
     assert r[0] == 0.0 and not term[0] and not trunc[0]
+    assert not info["fell"][0] and not info["_fell"][0] and info["_fell"][1:].all()  # env 0 was not stepped
     assert _at_start(raw, raw._obs, 0) and not np.allclose(raw._obs[0], last0)
     assert raw.state()["episode_step"][0] == 0 and (raw.state()["episode_step"][1:] == 2).all()
     obs, r, term, trunc, info = vec.step(_actions(rng))  # step 3: envs 1-3 hit the time limit

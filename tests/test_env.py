@@ -239,8 +239,10 @@ def test_same_step_autoreset_final_obs_and_masks():
             assert f"_{k}" in info and v.shape[0] == 3
 
 
-def test_check_env_and_registered_ids():
+def test_check_env_and_registered_ids(monkeypatch):
     from gymnasium.utils.env_checker import check_env
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # check_env opens every render mode, "human" too
 
     env = gym.make("TaichiQuad-v0")
     check_env(env.unwrapped)

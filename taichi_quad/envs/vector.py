@@ -257,16 +257,13 @@ class QuadVecEnv(VectorEnv):
         self._feet = out["foot_contacts"]
         self._t += 1
         # ---- termination ----
-        blow = out["blowup"]
-        fell = out["body_contacts"] & ~blow
+        # NEXT_STEP: ``pending`` envs are reset by this step; what their physics did is ignored
+        blow = out["blowup"] & ~pending
+        fell = out["body_contacts"] & ~blow & ~pending
         end_x = self._terrain.end_x
-        success = (self._q[:, 0] > end_x) & ~fell & ~blow
+        success = (self._q[:, 0] > end_x) & ~fell & ~blow & ~pending
         terminated = fell | success
-        truncated = ((self._t >= self.config.max_episode_steps) & ~terminated) | blow
-        if pending.any():  # NEXT_STEP: these envs are reset by this step, not stepped
-            terminated &= ~pending
-            truncated &= ~pending
-            blow = blow & ~pending
+        truncated = ((self._t >= self.config.max_episode_steps) & ~terminated & ~pending) | blow
         # ---- reward ----
         dt = self.sim.config.step_dt
         rc = self.config.reward
