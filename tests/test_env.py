@@ -257,12 +257,8 @@ def test_check_env_and_registered_ids(monkeypatch):
     assert r.shape == (5,) and term.dtype == bool
 
 
-def test_gymnasium_episode_statistics_wrapper_works():
-    vec = gym.wrappers.vector.RecordEpisodeStatistics(tq.QuadVecEnv(num_envs=2, max_episode_steps=3, autoreset_mode="same_step"))
-    vec.reset(seed=0)
-    for _ in range(3):
-        *_, info = vec.step(vec.action_space.sample())
-    assert "episode" in info and info["_episode"].all()
+# Gymnasium's vector wrappers (RecordEpisodeStatistics and the others) in each autoreset mode:
+# tests/test_autoreset.py
 
 
 # ---------------------------------------------------------------- bad input, blow-ups, determinism
@@ -304,8 +300,10 @@ def test_blowup_in_one_env_resets_it_and_flags_it():
 
 
 def test_same_seed_same_trajectory():
+    """reset(seed) reproduces courses, pushes and trajectories (one env, reset three times)."""
+    env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20, autoreset_mode="same_step")
+
     def run(seed):
-        env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20, autoreset_mode="same_step")
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(7)
         out = [obs]
@@ -315,7 +313,7 @@ def test_same_seed_same_trajectory():
             out.append(r[:, None].repeat(44, 1).astype(np.float32))
         return np.stack(out)
 
-    a, b, c = run(5), run(5), run(6)
+    a, c, b = run(5), run(6), run(5)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
 
