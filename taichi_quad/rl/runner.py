@@ -160,7 +160,11 @@ class Trainer:
         return self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
 
     # ------------------------------------------------------------------
-    def train(self, run_dir: Path):
+    def train(self, run_dir: Path, callback=None):
+        """Train to ``cfg.total_steps`` writing ``run_dir``; returns the last checkpoint's path.
+        ``callback(trainer, metrics, checkpoint)``, if given, runs after every iteration with
+        that iteration's metrics row and the checkpoint just written (None if none was): the
+        hook a sweep uses to report progress."""
         cfg = self.cfg
         from torch.utils.tensorboard import SummaryWriter
 
@@ -189,7 +193,10 @@ class Trainer:
         def on_sigint(signum, frame):
             interrupted["flag"] = True
 
-        old = signal.signal(signal.SIGINT, on_sigint)
+        import threading
+
+        main_thread = threading.current_thread() is threading.main_thread()  # not so in a Ray Tune trial
+        old = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
         t_start = time.time()
         try:
             while self.iteration < n_iter and not interrupted["flag"]:
@@ -217,11 +224,15 @@ class Trainer:
                     bar.update(1)
                     bar.set_postfix(sps=f"{m['steps_per_s']:.0f}", ret=f"{m['episode_return'] or float('nan'):.1f}",
                                     succ=f"{m['success_rate'] if m['success_rate'] is not None else float('nan'):.2f}")
+                ck = None
                 if self.iteration % cfg.checkpoint_every == 0:
                     save_checkpoint(ckpt_dir / f"iter_{self.iteration:05d}.pt", self)
-                    save_checkpoint(ckpt_dir / "last.pt", self)
+                    ck = save_checkpoint(ckpt_dir / "last.pt", self)
+                if callback is not None:
+                    callback(self, m, ck)
         finally:
-            signal.signal(signal.SIGINT, old)
+            if main_thread:
+                signal.signal(signal.SIGINT, old)
             save_checkpoint(ckpt_dir / "last.pt", self)
             metrics_f.close()
             writer.close()

@@ -1,0 +1,48 @@
+"""The named experiments of Table 1 (and ours): each is a set of ``rl/ppo.py`` flags.
+
+``experiments/run.py`` runs them one after another (one seed each); ``experiments/sweep.py``
+runs them x seeds as a Ray Tune sweep (``taichi_quad.sweep``).
+"""
+import shlex
+
+STEPS = 6_000_000
+
+# name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
+EXPERIMENTS = {
+    "baseline": ("baseline, [2,0]", "--reward baseline", (0, 0), None),
+    "exp1_static_vxvy2": ("1: static, [2,0]", "--reward static --target vxvy --reward-kw v_target=2", (70, 2), (65, 0)),
+    "exp1_static_vxvy2_60s": ("1 with a 60 s time limit (1500 steps)",
+                              "--reward static --target vxvy --reward-kw v_target=2 --env-kw max_episode_steps=1500",
+                              (70, 2), (65, 0)),
+    "exp2_static_vxvy5": ("2: static, [5,0]", "--reward static --target vxvy --reward-kw v_target=5", (0, 19), (0, 17)),
+    "exp3_static_vxvy4": ("3: static, [4,0]", "--reward static --target vxvy", (85, 14), (94, 5)),
+    "exp4_static_vx4": ("4: static, vx=4", "--reward static", (72, 25), (83, 17)),
+    "exp5_drs": ("5: DRS, vx=4", "--reward drs", (91, 7), (92, 5)),
+    "drs_table": ("DRS, App. B table's reading", "--reward drs-table", None, None),
+    "blind_drs": ("DRS, blind (LiDAR zeroed)", "--reward drs --blind true", None, None),
+    "exp5_paper_preset": ("5 with the paper's PPO preset", "--preset paper --reward drs --total-steps 250000", (91, 7),
+                          (92, 5)),
+    "drs_long": ("5: DRS, vx=4, 10 M steps (the shipped policy)", "--reward drs --total-steps 10000000", (91, 7),
+                 (92, 5)),
+    "paper_reward": ("5 with the literal reward (quadratic, acc x1)", "--reward drs --reward-kw velocity_shape=quadratic,acc_scale=1 --total-steps 2000000",
+                     (91, 7), (92, 5)),
+    "paper_gains": ("5 with the paper's gains (Kp 100, Kd 2/1)", "--reward drs --gains paper --total-steps 2000000", (91, 7),
+                    (92, 5)),
+}
+
+
+
+def flags(name: str, seed=None, total_steps=None) -> list:
+    """The ``rl/ppo.py`` arguments of experiment ``name`` (its own ``--total-steps`` unless
+    ``total_steps`` overrides it; ``--seed`` if given)."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    args = shlex.split(EXPERIMENTS[name][1])
+    if total_steps is not None and "--total-steps" in args:
+        i = args.index("--total-steps")
+        del args[i:i + 2]
+    if "--total-steps" not in args:
+        args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
+    if seed is not None:
+        args += ["--seed", str(int(seed))]
+    return args

@@ -1,0 +1,290 @@
+"""Named experiments x seeds as a Ray Tune sweep (``python experiments/sweep.py``).
+
+Each trial is a function trainable in its own Ray worker process: it calls ``tq.init`` itself
+with ``threads`` = the trial's CPUs (Taichi ignores OMP_NUM_THREADS), trains with our
+:class:`~taichi_quad.rl.runner.Trainer`, reports every iteration with ``tune.report`` (with a
+``tune.Checkpoint`` whenever the trainer writes one), resumes from ``tune.get_checkpoint()``
+after a retry or a restored sweep, and at the end evaluates its final policy on the test courses
+(rough and flat, ``eval_episodes`` each).
+
+The driver (:func:`run_sweep`) starts an embedded local Ray cluster (``ray.init()``) or joins
+one (``address``, or ``RAY_ADDRESS``); a failed trial is retried once (``FailureConfig``) and
+then reported as failed while the sweep goes on; re-running the same command restores the sweep
+(``Tuner.restore``) and does not rerun finished trials.  Results: ``<storage>/<sweep>/``
+(Ray's trial folders) and, beside them, ``summary.json`` and ``summary.md``: per experiment the
+mean over seeds and a 95 % t confidence interval of success and fall rates (rough, flat), mean
+speed, env steps and wall clock per trial.
+"""
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .experiments import EXPERIMENTS, flags
+
+# two-sided 95 % Student t quantiles t_{0.975, df}, df = 1..30 (beyond: 1.96)
+_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+         2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+EVAL_KEYS = ("success_rate", "fall_rate", "mean_speed")
+
+
+def t_interval(xs):
+    """(mean, half-width of the two-sided 95 % t interval, n); half-width None for n < 2."""
+    n = len(xs)
+    if n == 0:
+        return None, None, 0
+    m = sum(xs) / n
+    if n < 2:
+        return m, None, 1
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
+    t = _T975[n - 2] if n - 1 <= len(_T975) else 1.96
+    return m, t * sd / math.sqrt(n), n
+
+
+# ----------------------------------------------------------------------------- the trial
+def trial(config: dict) -> None:
+    """One training run (``config``: name, seed, cpus, total_steps or None, extra (more
+    ``rl/ppo.py`` flags), eval_episodes, eval_seed_base, fail_map (test hook: {experiment:
+    iteration} raises there)).  Runs inside a Ray worker."""
+    from ray import tune
+
+    import taichi_quad as tq
+    from taichi_quad.rl.config import parse_config
+    from taichi_quad.rl.evaluate import run_episodes
+    from taichi_quad.rl.runner import Trainer
+
+    ctx = tune.get_context()
+    trial_dir = Path(ctx.get_trial_dir())
+    attempts = trial_dir / "attempts.txt"  # one line per start of this trial (retries, restores)
+    with open(attempts, "a") as f:
+        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}\n")
+    threads = max(1, int(config.get("cpus", 1)))
+    tq.init(config.get("arch", "cpu"), threads=threads)
+    argv = flags(config["name"], config["seed"], config.get("total_steps")) + list(config.get("extra", []))
+    # the trainer writes its run folder to local scratch (Ray syncs the trial folder while it
+    # runs, and a checkpoint being written would race with that); the checkpoint handed to Tune
+    # carries last.pt and metrics.jsonl, the trial folder gets the log and the evaluation
+    scratch = Path(tempfile.mkdtemp(prefix="taichi_quad_trial_"))
+    run_dir = scratch / "run"
+    argv += ["--out-dir", str(scratch), "--run-name", "run", "--progress", "false"]
+    ck = tune.get_checkpoint()
+    if ck is not None:
+        with ck.as_directory() as d:
+            (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+            shutil.copy(Path(d) / "last.pt", run_dir / "checkpoints" / "last.pt")
+            if (Path(d) / "metrics.jsonl").is_file():
+                shutil.copy(Path(d) / "metrics.jsonl", run_dir / "metrics.jsonl")
+        argv += ["--resume", str(run_dir / "checkpoints" / "last.pt")]
+    cfg = parse_config(argv)
+    trainer = Trainer(cfg)
+    t_start = time.time()
+    fail_at = (config.get("fail_map") or {}).get(config["name"])
+
+    def report(tr, m, ckpt):
+        if fail_at is not None and tr.iteration >= int(fail_at):
+            raise RuntimeError(f"injected failure at iteration {tr.iteration} (config 'fail')")
+        row = {k: v for k, v in m.items() if isinstance(v, (int, float)) and v is not None and math.isfinite(v)}
+        if ckpt is None:
+            tune.report(row)
+            return
+        with tempfile.TemporaryDirectory() as d:
+            shutil.copy(ckpt, Path(d) / "last.pt")
+            shutil.copy(run_dir / "metrics.jsonl", Path(d) / "metrics.jsonl")
+            tune.report(row, checkpoint=tune.Checkpoint.from_directory(d))
+
+    last = trainer.train(run_dir, callback=report)
+    for f in ("metrics.jsonl", "config.json"):
+        shutil.copy(run_dir / f, trial_dir / f)
+    ev = dict(checkpoint=str(last), seed_base=int(config.get("eval_seed_base")))
+    n_ep = int(config.get("eval_episodes", 500))
+    for k, rough in enumerate((True, False)):
+        ev["rough" if rough else "flat"] = run_episodes(trainer.cfg, trainer.model, trainer.norm, rough, n_ep,
+                                                        ev["seed_base"] + k)
+    (trial_dir / "eval.json").write_text(json.dumps(ev, indent=1))
+    final = dict(done_training=1, iteration=trainer.iteration, global_step=trainer.global_step,
+                 train_wall_s=trainer.wall_s(), trial_wall_s=time.time() - t_start)
+    for terrain in ("rough", "flat"):
+        for k in EVAL_KEYS:
+            final[f"eval_{terrain}_{k}"] = float(ev[terrain][k])
+    with tempfile.TemporaryDirectory() as d:
+        shutil.copy(last, Path(d) / "last.pt")
+        (Path(d) / "eval.json").write_text(json.dumps(ev, indent=1))
+        shutil.copy(run_dir / "metrics.jsonl", Path(d) / "metrics.jsonl")
+        tune.report(final, checkpoint=tune.Checkpoint.from_directory(d))
+    shutil.rmtree(scratch, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------- the driver
+class _Lines:
+    """A Tune callback that prints one line per trial state change."""
+
+    def __new__(cls):
+        from ray.tune import Callback
+
+        class Lines(Callback):
+            def _say(self, trial, what):
+                c = trial.config
+                print(f"[sweep] {c['name']} seed {c['seed']} ({trial.trial_id}): {what}", flush=True)
+
+            def on_trial_start(self, iteration, trials, trial, **info):
+                self._say(trial, "started")
+
+            def on_trial_restore(self, iteration, trials, trial, **info):
+                self._say(trial, "restored from its checkpoint")
+
+            def on_trial_recover(self, iteration, trials, trial, **info):
+                self._say(trial, "failed, retrying from its last checkpoint")
+
+            def on_trial_complete(self, iteration, trials, trial, **info):
+                r = trial.last_result or {}
+                self._say(trial, f"finished: rough {100 * r.get('eval_rough_success_rate', float('nan')):.0f} %, "
+                                 f"flat {100 * r.get('eval_flat_success_rate', float('nan')):.0f} % success")
+
+            def on_trial_error(self, iteration, trials, trial, **info):
+                self._say(trial, "FAILED (no retries left); the sweep goes on")
+
+        return Lines()
+
+
+def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, total_steps=None, extra=(),
+              eval_episodes: int = 500, eval_seed_base=None, address=None, fail=None, max_failures: int = 1,
+              verbose: int = 1) -> dict:
+    """Run (or resume) the sweep ``names`` x ``seeds``; returns the summary (also written to
+    ``<storage>/<sweep_name>/summary.{json,md}``).  ``fail``: {experiment name: iteration} makes
+    those trials raise (to exercise retries)."""
+    import ray
+    from ray import tune
+
+    from .rl.evaluate import EVAL_SEED_BASE
+
+    bad = [n for n in names if n not in EXPERIMENTS]
+    if bad:
+        raise ValueError(f"unknown experiment(s) {bad}; known: {', '.join(EXPERIMENTS)}")
+    if not names or not seeds:
+        raise ValueError("a sweep needs at least one experiment and one seed")
+    storage = Path(storage).resolve()
+    path = storage / sweep_name
+    if not ray.is_initialized():
+        ray.init(address=address or os.environ.get("RAY_ADDRESS"), log_to_driver=verbose > 1,
+                 include_dashboard=False, runtime_env=_runtime_env())
+    fail = dict(fail or {})
+    space = dict(name=tune.grid_search(list(names)), seed=tune.grid_search([int(s) for s in seeds]),
+                 cpus=int(cpus_per_trial), total_steps=total_steps, extra=list(extra), eval_episodes=int(eval_episodes),
+                 eval_seed_base=int(EVAL_SEED_BASE if eval_seed_base is None else eval_seed_base),
+                 fail_map=fail)
+    trainable = tune.with_resources(trial, {"cpu": int(cpus_per_trial)})
+    if tune.Tuner.can_restore(str(path)):
+        print(f"[sweep] resuming {path} (finished trials are kept; failed ones are not rerun)", flush=True)
+        tuner = tune.Tuner.restore(str(path), trainable=trainable, resume_unfinished=True, resume_errored=False)
+    else:
+        tuner = tune.Tuner(
+            trainable, param_space=space,
+            run_config=tune.RunConfig(
+                name=sweep_name, storage_path=str(storage), verbose=verbose, callbacks=[_Lines()],
+                checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+                failure_config=tune.FailureConfig(max_failures=max_failures)))
+    grid = tuner.fit()
+    summary = summarise(grid, sweep_name)
+    (path / "summary.json").write_text(json.dumps(summary, indent=1))
+    (path / "summary.md").write_text(markdown(summary))
+    return summary
+
+
+def _runtime_env() -> dict:
+    """Workers import taichi_quad from this checkout (an editable install already does)."""
+    root = str(Path(__file__).resolve().parents[1])
+    pp = os.environ.get("PYTHONPATH", "")
+    return {"env_vars": {"PYTHONPATH": root + (os.pathsep + pp if pp else "")}}
+
+
+def summarise(grid, sweep_name: str) -> dict:
+    """Per experiment: seeds done and failed, mean and 95 % t interval of the evaluation."""
+    from .provenance import provenance
+
+    per = {}
+    for r in grid:
+        c = r.config
+        row = per.setdefault(c["name"], dict(seeds=[], failed=[], trials=[]))
+        m = r.metrics or {}
+        if r.error is not None or not m.get("done_training"):
+            err = [ln for ln in str(r.error).strip().splitlines() if ln.strip()] if r.error else ["unfinished"]
+            row["failed"].append(dict(seed=c["seed"], error=err[-1].strip()))
+            continue
+        row["seeds"].append(c["seed"])
+        row["trials"].append({k: m.get(k) for k in m if k.startswith("eval_") or k in (
+            "global_step", "train_wall_s", "iteration")} | dict(seed=c["seed"]))
+    rows = {}
+    for name, row in per.items():
+        out = dict(label=EXPERIMENTS[name][0], seeds=sorted(row["seeds"]), failed=row["failed"], trials=row["trials"])
+        for terrain in ("rough", "flat"):
+            for k in EVAL_KEYS:
+                m, h, n = t_interval([t[f"eval_{terrain}_{k}"] for t in row["trials"]])
+                out[f"{terrain}_{k}"] = dict(mean=m, ci95=h, n=n)
+        for k in ("global_step", "train_wall_s"):
+            m, h, n = t_interval([t[k] for t in row["trials"]])
+            out[k] = dict(mean=m, ci95=h, n=n)
+        rows[name] = out
+    return dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
+                rows=rows)
+
+
+def markdown(summary: dict) -> str:
+    def pct(d):
+        if d["mean"] is None:
+            return "-"
+        return f"{100 * d['mean']:.1f}" + ("" if d["ci95"] is None else f" ± {100 * d['ci95']:.1f}")
+
+    lines = [f"Sweep `{summary['sweep']}`: mean over seeds ± half-width of the {summary['interval']} interval; "
+             f"machine {summary['machine']}, commit {summary['commit']}.", "",
+             "| experiment | seeds | rough success % | rough falls % | flat success % | flat falls % | speed m/s | "
+             "env steps | wall clock per trial |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, r in summary["rows"].items():
+        sp = r["rough_mean_speed"]
+        speed = "-" if sp["mean"] is None else f"{sp['mean']:.2f}"
+        gs, wall = r["global_step"]["mean"], r["train_wall_s"]["mean"]
+        steps = "-" if gs is None else f"{gs / 1e6:.2f} M"
+        minutes = "-" if wall is None else f"{wall / 60:.1f} min"
+        fails = f" ({len(r['failed'])} failed)" if r["failed"] else ""
+        lines.append(f"| {r['label']} (`{name}`) | {len(r['seeds'])}{fails} | {pct(r['rough_success_rate'])} | "
+                     f"{pct(r['rough_fall_rate'])} | {pct(r['flat_success_rate'])} | {pct(r['flat_fall_rate'])} | "
+                     f"{speed} | {steps} | {minutes} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("names", nargs="*", help="experiments (default: the Table 1 rows); --list shows them")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--name", default="table1", help="sweep name: its folder under --storage")
+    ap.add_argument("--storage", default="experiments/sweeps",
+                    help="where trials and the summary go; on a cluster a path every node sees")
+    ap.add_argument("--address", default=None, help="join a running Ray cluster ('auto', or host:port); "
+                                                    "default: RAY_ADDRESS, else an embedded local cluster")
+    ap.add_argument("--cpus-per-trial", type=int, default=2)
+    ap.add_argument("--total-steps", type=int, default=None, help="override every experiment's training length")
+    ap.add_argument("--eval-episodes", type=int, default=500, help="test courses per terrain per trial")
+    ap.add_argument("--ppo", default="", help="more rl/ppo.py flags for every trial, e.g. '--envs 64'")
+    ap.add_argument("--list", action="store_true")
+    args = ap.parse_args(argv)
+    if args.list:
+        for n, (label, fl, *_r) in EXPERIMENTS.items():
+            print(f"{n:24s} {label}: {fl}")
+        return 0
+    names = args.names or ["baseline", "exp1_static_vxvy2", "exp2_static_vxvy5", "exp3_static_vxvy4", "exp4_static_vx4",
+                           "exp5_drs", "blind_drs"]
+    import shlex
+
+    try:
+        s = run_sweep(names, args.seeds, args.name, args.storage, args.cpus_per_trial, args.total_steps,
+                      shlex.split(args.ppo), args.eval_episodes, address=args.address)
+    except ValueError as exc:
+        ap.error(str(exc))
+    print(markdown(s))
+    print(f"wrote {Path(args.storage) / args.name / 'summary.md'}", file=sys.stderr)
+    return 0
