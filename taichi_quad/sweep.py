@@ -59,9 +59,17 @@ def trial(config: dict) -> None:
 
     ctx = tune.get_context()
     trial_dir = Path(ctx.get_trial_dir())
-    attempts = trial_dir / "attempts.txt"  # one line per start of this trial (retries, restores)
-    with open(attempts, "a") as f:
-        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}\n")
+    # one line per start of this trial (retries, restored sweeps); kept in the checkpoints too,
+    # since a restored sweep starts from a fresh local trial folder
+    attempts = trial_dir / "attempts.txt"
+    lines = attempts.read_text().splitlines() if attempts.is_file() else []
+    ck = tune.get_checkpoint()
+    if ck is not None:
+        with ck.as_directory() as d:
+            if (Path(d) / "attempts.txt").is_file():
+                lines = sorted(set(lines) | set((Path(d) / "attempts.txt").read_text().splitlines()))
+    lines.append(f"{time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}{' (from a checkpoint)' if ck else ''}")
+    attempts.write_text("\n".join(lines) + "\n")
     threads = max(1, int(config.get("cpus", 1)))
     tq.init(config.get("arch", "cpu"), threads=threads)
     argv = flags(config["name"], config["seed"], config.get("total_steps")) + list(config.get("extra", []))
@@ -71,7 +79,6 @@ def trial(config: dict) -> None:
     scratch = Path(tempfile.mkdtemp(prefix="taichi_quad_trial_"))
     run_dir = scratch / "run"
     argv += ["--out-dir", str(scratch), "--run-name", "run", "--progress", "false"]
-    ck = tune.get_checkpoint()
     if ck is not None:
         with ck.as_directory() as d:
             (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -94,6 +101,7 @@ def trial(config: dict) -> None:
         with tempfile.TemporaryDirectory() as d:
             shutil.copy(ckpt, Path(d) / "last.pt")
             shutil.copy(run_dir / "metrics.jsonl", Path(d) / "metrics.jsonl")
+            shutil.copy(attempts, Path(d) / "attempts.txt")
             tune.report(row, checkpoint=tune.Checkpoint.from_directory(d))
 
     last = trainer.train(run_dir, callback=report)
