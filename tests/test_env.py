@@ -59,8 +59,15 @@ def test_blind_env_zeroes_lidar():
     assert np.all(obs[:, 24:] == 0.0)
 
 
-def test_action_maps_affinely_onto_joint_limits():
-    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
+@pytest.fixture(scope="module")
+def env3(f32):
+    """One default 3-env QuadVecEnv for the tests that reset it first (each new env compiles
+    its kernels again: about 8 s on 2 cores)."""
+    return tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
+
+
+def test_action_maps_affinely_onto_joint_limits(env3):
+    env = env3
     env.reset(seed=0)
     a = np.stack([-np.ones(8), np.zeros(8), np.ones(8)]).astype(np.float32)
     env.step(a)
@@ -270,8 +277,8 @@ def test_check_env_and_registered_ids(monkeypatch):
     (np.full((3, 8), np.inf), "non-finite"),
     ([["a"] * 8] * 3, "dtype"),
 ])
-def test_bad_actions_raise_without_state_change(bad, match):
-    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
+def test_bad_actions_raise_without_state_change(bad, match, env3):
+    env = env3
     env.reset(seed=0)
     env.step(env.action_space.sample())
     before = env.sim.get_state()
@@ -283,16 +290,17 @@ def test_bad_actions_raise_without_state_change(bad, match):
     assert np.array_equal(t_before, env.state()["episode_step"])
 
 
-def test_blowup_in_one_env_resets_it_and_flags_it():
-    env = tq.QuadVecEnv(num_envs=3, autoreset_mode="same_step")
+def test_blowup_in_one_env_resets_it_and_flags_it(env3):
+    env = env3
     env.reset(seed=0)
+    count0 = env.blowup_count
     q, qd = env.sim.get_state()
     qd[1, 2] = 1e5  # sabotage env 1
     env.sim.set_state(q, qd)
     obs, r, term, trunc, info = env.step(_stance_action(env))
     assert info["blowup"].tolist() == [False, True, False]
     assert trunc[1] and not term[1] and r[1] == 0.0
-    assert env.blowup_count == 1
+    assert env.blowup_count == count0 + 1
     assert np.all(np.isfinite(obs))
     assert not env.sim.blowup_flags.any()  # env 1 was reset
     obs, r, term, trunc, info = env.step(_stance_action(env))
