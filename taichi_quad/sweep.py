@@ -127,35 +127,34 @@ def trial(config: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- the driver
-class _Lines:
-    """A Tune callback that prints one line per trial state change."""
+def _line_callback():
+    """A Tune callback that prints one line per trial state change (built here so that
+    importing this module does not import Ray)."""
+    from ray.tune import Callback
 
-    def __new__(cls):
-        from ray.tune import Callback
+    class Lines(Callback):
+        def _say(self, trial, what):
+            c = trial.config
+            print(f"[sweep] {c['name']} seed {c['seed']} ({trial.trial_id}): {what}", flush=True)
 
-        class Lines(Callback):
-            def _say(self, trial, what):
-                c = trial.config
-                print(f"[sweep] {c['name']} seed {c['seed']} ({trial.trial_id}): {what}", flush=True)
+        def on_trial_start(self, iteration, trials, trial, **info):
+            self._say(trial, "started")
 
-            def on_trial_start(self, iteration, trials, trial, **info):
-                self._say(trial, "started")
+        def on_trial_restore(self, iteration, trials, trial, **info):
+            self._say(trial, "restored from its checkpoint")
 
-            def on_trial_restore(self, iteration, trials, trial, **info):
-                self._say(trial, "restored from its checkpoint")
+        def on_trial_recover(self, iteration, trials, trial, **info):
+            self._say(trial, "failed, retrying from its last checkpoint")
 
-            def on_trial_recover(self, iteration, trials, trial, **info):
-                self._say(trial, "failed, retrying from its last checkpoint")
+        def on_trial_complete(self, iteration, trials, trial, **info):
+            r = trial.last_result or {}
+            self._say(trial, f"finished: rough {100 * r.get('eval_rough_success_rate', float('nan')):.0f} %, "
+                             f"flat {100 * r.get('eval_flat_success_rate', float('nan')):.0f} % success")
 
-            def on_trial_complete(self, iteration, trials, trial, **info):
-                r = trial.last_result or {}
-                self._say(trial, f"finished: rough {100 * r.get('eval_rough_success_rate', float('nan')):.0f} %, "
-                                 f"flat {100 * r.get('eval_flat_success_rate', float('nan')):.0f} % success")
+        def on_trial_error(self, iteration, trials, trial, **info):
+            self._say(trial, "FAILED (no retries left); the sweep goes on")
 
-            def on_trial_error(self, iteration, trials, trial, **info):
-                self._say(trial, "FAILED (no retries left); the sweep goes on")
-
-        return Lines()
+    return Lines()
 
 
 def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, total_steps=None, extra=(),
@@ -192,7 +191,7 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
         tuner = tune.Tuner(
             trainable, param_space=space,
             run_config=tune.RunConfig(
-                name=sweep_name, storage_path=str(storage), verbose=verbose, callbacks=[_Lines()],
+                name=sweep_name, storage_path=str(storage), verbose=verbose, callbacks=[_line_callback()],
                 checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
                 failure_config=tune.FailureConfig(max_failures=max_failures)))
     grid = tuner.fit()
