@@ -46,6 +46,19 @@ def t_interval(xs):
 
 
 # ----------------------------------------------------------------------------- the trial
+def _report(metrics: dict, files=()) -> None:
+    """``tune.report(metrics)``, with a checkpoint holding copies of ``files`` if any."""
+    from ray import tune
+
+    if not files:
+        tune.report(metrics)
+        return
+    with tempfile.TemporaryDirectory() as d:
+        for f in files:
+            shutil.copy(f, Path(d) / Path(f).name)
+        tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(d))
+
+
 def trial(config: dict) -> None:
     """One training run (``config``: name, seed, cpus, total_steps or None, extra (more
     ``rl/ppo.py`` flags), eval_episodes, eval_seed_base, fail_map (test hook: {experiment:
@@ -95,14 +108,7 @@ def trial(config: dict) -> None:
         if fail_at is not None and tr.iteration >= int(fail_at):
             raise RuntimeError(f"injected failure at iteration {tr.iteration} (config 'fail')")
         row = {k: v for k, v in m.items() if isinstance(v, (int, float)) and v is not None and math.isfinite(v)}
-        if ckpt is None:
-            tune.report(row)
-            return
-        with tempfile.TemporaryDirectory() as d:
-            shutil.copy(ckpt, Path(d) / "last.pt")
-            shutil.copy(run_dir / "metrics.jsonl", Path(d) / "metrics.jsonl")
-            shutil.copy(attempts, Path(d) / "attempts.txt")
-            tune.report(row, checkpoint=tune.Checkpoint.from_directory(d))
+        _report(row, () if ckpt is None else (ckpt, run_dir / "metrics.jsonl", attempts))
 
     last = trainer.train(run_dir, callback=report)
     for f in ("metrics.jsonl", "config.json"):
@@ -118,11 +124,7 @@ def trial(config: dict) -> None:
     for terrain in ("rough", "flat"):
         for k in EVAL_KEYS:
             final[f"eval_{terrain}_{k}"] = float(ev[terrain][k])
-    with tempfile.TemporaryDirectory() as d:
-        shutil.copy(last, Path(d) / "last.pt")
-        (Path(d) / "eval.json").write_text(json.dumps(ev, indent=1))
-        shutil.copy(run_dir / "metrics.jsonl", Path(d) / "metrics.jsonl")
-        tune.report(final, checkpoint=tune.Checkpoint.from_directory(d))
+    _report(final, (last, run_dir / "metrics.jsonl", attempts, trial_dir / "eval.json"))
     shutil.rmtree(scratch, ignore_errors=True)
 
 

@@ -182,16 +182,22 @@ class QuadVecEnv(VectorEnv):
         if seed is not None or self._pool is None:
             self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
         ids = np.arange(self.num_envs) if mask is None else np.nonzero(mask)[0]
-        self._reset_idx(ids)
         self._pending[ids] = False
         self._ready = True
-        obs = self._observe(self.sim.lidar(env_ids=ids if mask is not None else None),
-                            rows=ids if mask is not None else slice(None)).copy()
+        obs = (self._reset_and_observe(None) if mask is None else self._reset_and_observe(ids)).copy()
         m = np.ones(self.num_envs, bool) if mask is None else mask.copy()
         info = {"x": self._q[:, 0].copy(), "_x": m}
         if self.render_mode == "human":
             self.render()
         return obs, info
+
+    def _reset_and_observe(self, ids):
+        """Reset envs ``ids`` (all if None) onto fresh courses and observe them anew."""
+        if ids is None:
+            self._reset_idx(np.arange(self.num_envs))
+            return self._observe(self.sim.lidar())
+        self._reset_idx(ids)
+        return self._observe(self.sim.lidar(env_ids=ids), rows=ids)
 
     def _reset_idx(self, ids):
         if len(ids) == 0:
@@ -301,8 +307,7 @@ class QuadVecEnv(VectorEnv):
             info["_episode_length"] = done.copy()
         if pending.any():
             ids = np.nonzero(pending)[0]
-            self._reset_idx(ids)
-            obs = self._observe(self.sim.lidar(env_ids=ids), rows=ids)
+            obs = self._reset_and_observe(ids)
             info["x"][ids] = self._q[ids, 0]
             info["_x"][:] = True
         if mode != AutoresetMode.SAME_STEP:
@@ -319,9 +324,7 @@ class QuadVecEnv(VectorEnv):
                 final[f"_{k}"] = done.copy()
             info["final_info"] = final
             info["_final_info"] = done.copy()
-            # ---- reset finished envs, then observe them anew ----
-            self._reset_idx(ids)
-            obs = self._observe(self.sim.lidar(env_ids=ids), rows=ids)
+            obs = self._reset_and_observe(ids)  # reset finished envs, then observe them anew
         if self.render_mode == "human":
             self.render()
         return obs.copy(), reward.astype(np.float64), terminated, truncated, info
