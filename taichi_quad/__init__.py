@@ -18,7 +18,7 @@ kinematics), ``dynamics`` (the physics stages), ``sim`` (Simulator), ``diff``
 from .config import (JOINT_NAMES, N_JOINTS, N_LEGS, N_Q, Q_NAMES, LidarConfig, ModelConfig)
 from .model import Model
 from .runtime import init
-from .courses import CourseConfig, CoursePool, generate_courses
+from .courses import COURSES, CourseConfig, CoursePool, course_config, generate_courses
 from .terrain import Box, Flat, Gap, Heightfield, Terrain, TerrainBatch, sdf_numpy
 
 from . import envs  # noqa: E402,F401  (importing registers the Gymnasium ids)
@@ -41,7 +41,7 @@ def __getattr__(name):
 
 
 __all__ = [
-    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "DiffSimulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool",
+    "init", "ModelConfig", "LidarConfig", "Model", "Simulator", "DiffSimulator", "Terrain", "TerrainBatch", "CourseConfig", "CoursePool", "COURSES", "course_config",
     "Box", "Gap", "Flat", "Heightfield", "generate_courses", "sdf_numpy", "JOINT_NAMES", "Q_NAMES",
     "N_JOINTS", "N_LEGS", "N_Q", "QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "OBS_LAYOUT", "OBS_NAMES",
 ]

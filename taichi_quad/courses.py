@@ -3,8 +3,20 @@
 :class:`CourseConfig` holds every size the paper leaves open (our choices); :func:`generate_courses`
 draws ``n`` independent courses as one :class:`~taichi_quad.terrain.TerrainBatch`;
 :class:`CoursePool` hands out fresh courses without generation cost per reset.
+
+Named presets (:data:`COURSES`, :func:`course_config`):
+
+* ``default``: the paper-sized course of ``TaichiQuad-v0`` (gaps 1.5-4 m, stumps 0.5-2 m);
+* ``challenging``: the course of ``TaichiQuad-v1``, obstacles sized so that the robot has to
+  see them (gaps 3-7 m against a 9.1 m body, stumps 1.5-3 m against a knee ~1.7 m above the
+  ground); docs/challenging.md says how the ranges were chosen.
+
+A course can also be drawn at a *difficulty level* in [0, 1] (the terrain curriculum): the
+obstacle size ranges are interpolated from ``easy_*`` (level 0) to the config's own (level 1).
 """
+import dataclasses
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -32,6 +44,36 @@ class CourseConfig:
     stump_height: tuple = (0.5, 2.0)  # m above the local ground
     stump_width: tuple = (1.0, 3.0)  # m
     flat_margin: float = 1.5  # m of level ground on each side of an obstacle
+    # level-0 ranges of the terrain curriculum (``generate_courses(..., level=...)``); the
+    # config's own ranges are level 1.  None: the same as level 1.
+    easy_gap_width: Optional[tuple] = None
+    easy_stump_height: Optional[tuple] = None
+
+    def __post_init__(self):
+        for name in ("gap_width", "stump_height", "stump_width", "easy_gap_width", "easy_stump_height"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            v = tuple(float(x) for x in v)
+            if len(v) != 2 or not (np.all(np.isfinite(v)) and 0 < v[0] <= v[1]):
+                raise ValueError(f"{name}: expected a range (lo, hi) with 0 < lo <= hi, got {getattr(self, name)!r}")
+            setattr(self, name, v)
+        if not 0.0 <= self.p_gap <= 1.0:
+            raise ValueError(f"p_gap: must be in [0, 1], got {self.p_gap!r}")
+        if not isinstance(self.n_obstacles, int) or self.n_obstacles < 0:
+            raise ValueError(f"n_obstacles: must be an integer >= 0, got {self.n_obstacles!r}")
+
+    def replace(self, **changes) -> "CourseConfig":
+        return dataclasses.replace(self, **changes)
+
+    def ranges_at(self, level):
+        """(gap_width lo, hi), (stump_height lo, hi) at difficulty ``level`` (array in [0, 1])."""
+        level = np.clip(np.asarray(level, dtype=np.float64), 0.0, 1.0)
+        out = []
+        for hard, easy in ((self.gap_width, self.easy_gap_width), (self.stump_height, self.easy_stump_height)):
+            easy = hard if easy is None else easy
+            out.append((easy[0] + level * (hard[0] - easy[0]), easy[1] + level * (hard[1] - easy[1])))
+        return out
 
     @property
     def n_samples(self) -> int:
@@ -44,8 +86,10 @@ class CourseConfig:
         return np.linspace(self.first_obstacle, self.last_obstacle, self.n_obstacles)
 
 
-def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = CourseConfig()) -> TerrainBatch:
-    """``n`` independent random courses, vectorised over envs."""
+def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = CourseConfig(), level=None) -> TerrainBatch:
+    """``n`` independent random courses, vectorised over envs.  ``level`` (a number or (n,)
+    array in [0, 1]; None = 1) draws gap widths and stump heights from the curriculum's
+    interpolated ranges (:meth:`CourseConfig.ranges_at`)."""
     if n < 0:
         raise ValueError(f"n: must be >= 0, got {n}")
     ns = cfg.n_samples
@@ -65,8 +109,13 @@ def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = Cours
     centres = cfg.obstacle_centres
     k = len(centres)
     is_gap = rng.uniform(size=(n, k)) < cfg.p_gap
-    gw = rng.uniform(*cfg.gap_width, size=(n, k))
-    sh = rng.uniform(*cfg.stump_height, size=(n, k))
+    if level is None:
+        gw = rng.uniform(*cfg.gap_width, size=(n, k))
+        sh = rng.uniform(*cfg.stump_height, size=(n, k))
+    else:
+        (g0, g1), (s0, s1) = cfg.ranges_at(np.broadcast_to(level, (n,))[:, None])
+        gw = g0 + (g1 - g0) * rng.uniform(size=(n, k))
+        sh = s0 + (s1 - s0) * rng.uniform(size=(n, k))
     sw = rng.uniform(*cfg.stump_width, size=(n, k))
     boxes = np.zeros((n, max(k, 1), 4))
     gaps = np.zeros((n, max(k, 1), 3))
@@ -94,12 +143,14 @@ def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = Cours
 
 class CoursePool:
     """Fresh random courses handed out without generation cost per reset: courses are
-    generated ``size`` at a time (vectorised) and each one is used once."""
+    generated ``size`` at a time (vectorised) and each one is used once.  ``level``: the
+    curriculum difficulty the pool's courses are drawn at (None: the config's own ranges)."""
 
-    def __init__(self, rng: np.random.Generator, cfg: CourseConfig = None, size: int = 256):
+    def __init__(self, rng: np.random.Generator, cfg: CourseConfig = None, size: int = 256, level=None):
         self.rng = rng
         self.cfg = cfg if cfg is not None else CourseConfig()
         self.size = int(size)
+        self.level = level
         self._batch = None
         self._next = 0
 
@@ -107,10 +158,30 @@ class CoursePool:
         parts = []
         while k > 0:
             if self._batch is None or self._next >= self._batch.n:
-                self._batch = generate_courses(max(self.size, k), self.rng, self.cfg)
+                self._batch = generate_courses(max(self.size, k), self.rng, self.cfg, level=self.level)
                 self._next = 0
             m = min(k, self._batch.n - self._next)
             parts.append(self._batch.rows(slice(self._next, self._next + m)))
             self._next += m
             k -= m
         return parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
+
+
+# The named presets.  ``challenging``: see docs/challenging.md for the calibration.
+COURSES = {
+    "default": CourseConfig(),
+    "challenging": CourseConfig(gap_width=(3.0, 7.0), stump_height=(1.5, 3.0), easy_gap_width=(1.5, 4.0),
+                                easy_stump_height=(0.5, 2.0)),
+}
+
+
+def course_config(course="default", **overrides) -> CourseConfig:
+    """The :class:`CourseConfig` of preset ``course`` (a name of :data:`COURSES`, or a
+    CourseConfig), with field overrides."""
+    if isinstance(course, CourseConfig):
+        base = course
+    elif course in COURSES:
+        base = COURSES[course]
+    else:
+        raise ValueError(f"course: expected one of {', '.join(COURSES)} or a CourseConfig, got {course!r}")
+    return dataclasses.replace(base, **overrides)

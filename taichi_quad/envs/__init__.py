@@ -3,7 +3,12 @@
 Registered ids (after ``import taichi_quad``):
 
 * ``TaichiQuad-v0``: rough courses with 5 obstacles (the paper's main setting);
-* ``TaichiQuadFlat-v0``: flat courses with 5 obstacles.
+* ``TaichiQuadFlat-v0``: flat courses with 5 obstacles;
+* ``TaichiQuad-v1``, ``TaichiQuadFlat-v1``: the same on the ``challenging`` course preset
+  (gaps 3-7 m, stumps 1.5-3 m: :data:`taichi_quad.courses.COURSES`); ``-v0`` is unchanged.
+
+``course="challenging"`` (or a :class:`~taichi_quad.courses.CourseConfig`) picks the course of
+any id.
 
 ``gymnasium.make(id, reward="drs", target="vx", ...)`` gives a single :class:`QuadEnv`;
 ``gymnasium.make_vec(id, num_envs=N, ...)`` gives the natively batched :class:`QuadVecEnv`.
@@ -16,7 +21,9 @@ from .rewards import RewardConfig, make_reward
 from .single import QuadEnv
 from .vector import QuadVecEnv
 
-ENV_IDS = {"TaichiQuad-v0": dict(rough=True), "TaichiQuadFlat-v0": dict(rough=False)}
+ENV_IDS = {"TaichiQuad-v0": dict(rough=True), "TaichiQuadFlat-v0": dict(rough=False),
+           "TaichiQuad-v1": dict(rough=True, course="challenging"),
+           "TaichiQuadFlat-v1": dict(rough=False, course="challenging")}
 
 
 def register_envs():

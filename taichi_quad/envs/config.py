@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 
 from ..config import LidarConfig, ModelConfig
-from ..courses import CourseConfig
+from ..courses import CourseConfig, course_config
 from .layout import OBS_LAYOUT
 from .rewards import RewardConfig, make_reward
 
@@ -30,6 +30,12 @@ class EnvConfig:
     blind: bool = False  # zero the LiDAR part of the observation
     pool_size: int = 256  # courses generated per batch for resets
     obs_clip: float = 1.0e4  # |obs| bound (a last guard; blow-ups are reset before this)
+    # terrain curriculum (legged_gym style): each env has a difficulty level 0 .. levels - 1 and
+    # its courses are drawn at level / (levels - 1) (CourseConfig.ranges_at); a crossing raises
+    # the env's level, a fall or a timeout short of half the course lowers it, and an env that
+    # crosses at the top level goes to a random level.  Off: courses at the config's own ranges.
+    curriculum: bool = False
+    curriculum_levels: int = 10
 
     def __post_init__(self):
         if not isinstance(self.max_episode_steps, int) or self.max_episode_steps < 1:
@@ -38,10 +44,12 @@ class EnvConfig:
             raise ValueError("lidar.n_rays: the 44-D observation layout has 20 rays")
         if not (self.init_force >= 0 and np.isfinite(self.init_force)):
             raise ValueError("init_force: must be a finite number >= 0")
+        if not isinstance(self.curriculum_levels, int) or self.curriculum_levels < 2:
+            raise ValueError(f"curriculum_levels: must be an integer >= 2, got {self.curriculum_levels!r}")
 
     @classmethod
     def from_overrides(cls, reward: str = "drs", target: str = "vx", blind: bool = False, gains: str = "default",
-                       reward_kw: str = "", env_kw: str = "") -> "EnvConfig":
+                       reward_kw: str = "", env_kw: str = "", course: str = "default") -> "EnvConfig":
         """The config the training and evaluation command lines describe.
 
         ``reward``: a reward preset name (:func:`make_reward`); ``target``: "vx" or "vxvy";
@@ -49,7 +57,9 @@ class EnvConfig:
         :class:`RewardConfig` fields; ``env_kw``: "key=value,..." overrides of this class's
         scalar fields (``max_episode_steps``, ``init_force``, ...) and, with a dotted key, of
         the nested configs' scalar fields (``course.gap_depth=6``, ``model.friction=1.5``,
-        ``lidar.max_range=25``).  An unknown key or value raises ``ValueError`` naming it."""
+        ``lidar.max_range=25``); ``course``: a course preset name (:data:`~taichi_quad.courses.COURSES`),
+        which the ``course.*`` keys then modify.  An unknown key or value raises ``ValueError``
+        naming it."""
         if gains not in GAINS:
             raise ValueError(f"gains: expected one of {GAINS}, got {gains!r}")
         rkw = parse_kv(reward_kw, _scalar_fields(RewardConfig) - {"mode"}, "reward_kw")
@@ -64,7 +74,8 @@ class EnvConfig:
             else:
                 top[k] = v
         model = ModelConfig.paper(**nested["model"]) if gains == "paper" else ModelConfig(**nested["model"])
-        return cls(model=model, lidar=LidarConfig(**nested["lidar"]), course=CourseConfig(**nested["course"]),
+        return cls(model=model, lidar=LidarConfig(**nested["lidar"]),
+                   course=course_config(course, **nested["course"]),
                    reward=make_reward(reward, **rkw), blind=bool(blind), **top)
 
     def replace(self, **changes) -> "EnvConfig":
@@ -114,11 +125,15 @@ def parse_kv(text: str, allowed, what: str) -> dict:
 
 
 def with_overrides(cfg: EnvConfig, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
-                   blind: Optional[bool] = None, max_episode_steps: Optional[int] = None) -> EnvConfig:
-    """``cfg`` with the env constructor's keyword overrides applied (None: keep)."""
+                   blind: Optional[bool] = None, max_episode_steps: Optional[int] = None, course=None) -> EnvConfig:
+    """``cfg`` with the env constructor's keyword overrides applied (None: keep).  ``course``:
+    a preset name or a CourseConfig (replaces the config's course; ``rough`` then applies)."""
     overrides = {}
+    crs = cfg.course if course is None else course_config(course)
     if rough is not None:
-        overrides["course"] = replace(cfg.course, rough=bool(rough))
+        crs = replace(crs, rough=bool(rough))
+    if crs is not cfg.course:
+        overrides["course"] = crs
     rew = cfg.reward if reward is None else make_reward(reward)  # a name, or a RewardConfig
     if target is not None:
         rew = replace(rew, target=target)

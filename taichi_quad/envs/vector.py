@@ -107,11 +107,11 @@ class QuadVecEnv(VectorEnv):
     def __init__(self, num_envs: int = 16, rough: Optional[bool] = None, reward=None, target: Optional[str] = None,
                  config: Optional[EnvConfig] = None, render_mode: Optional[str] = None, render_env: int = 0,
                  render_size=(600, 400), arch: Optional[str] = None, blind: Optional[bool] = None,
-                 max_episode_steps: Optional[int] = None, autoreset: bool = True, autoreset_mode=None):
+                 max_episode_steps: Optional[int] = None, autoreset: bool = True, autoreset_mode=None, course=None):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         cfg = config if config is not None else EnvConfig()
-        self.config = cfg = with_overrides(cfg, rough, reward, target, blind, max_episode_steps)
+        self.config = cfg = with_overrides(cfg, rough, reward, target, blind, max_episode_steps, course)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         ensure_taichi(arch)
@@ -159,6 +159,8 @@ class QuadVecEnv(VectorEnv):
         self._push = np.zeros(n, bool)
         self._terrain = None
         self._pool = None
+        self._level_pools = None
+        self._level = np.zeros(n, np.int64)  # curriculum level per env (config.curriculum)
         self._last_lidar = np.zeros((n, cfg.lidar.n_rays), np.float32)
         self._feet = np.zeros((n, N_LEGS), bool)
         self._obs = np.zeros((n, OBS_DIM), np.float32)
@@ -180,7 +182,8 @@ class QuadVecEnv(VectorEnv):
                 raise RuntimeError("reset_mask: call reset() without a mask first")
         super().reset(seed=seed)
         if seed is not None or self._pool is None:
-            self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
+            self._make_pools()
+            self._level[:] = 0
         ids = np.arange(self.num_envs) if mask is None else np.nonzero(mask)[0]
         self._pending[ids] = False
         self._ready = True
@@ -199,10 +202,49 @@ class QuadVecEnv(VectorEnv):
         self._reset_idx(ids)
         return self._observe(self.sim.lidar(env_ids=ids), rows=ids)
 
+    def _make_pools(self):
+        cfg = self.config
+        self._pool = CoursePool(self.np_random, cfg.course, size=cfg.pool_size)
+        L = cfg.curriculum_levels
+        self._level_pools = [CoursePool(self.np_random, cfg.course, size=max(16, cfg.pool_size // 4), level=l / (L - 1))
+                             for l in range(L)] if cfg.curriculum else None
+
+    def _take_courses(self, ids):
+        if self._level_pools is None:
+            return self._pool.take(len(ids))
+        lv = self._level[ids]
+        parts, order = [], []
+        for l in np.unique(lv):
+            sel = np.nonzero(lv == l)[0]
+            parts.append(self._level_pools[l].take(len(sel)))
+            order.append(sel)
+        batch = parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
+        inv = np.empty(len(ids), np.int64)
+        inv[np.concatenate(order)] = np.arange(len(ids))
+        return batch.rows(inv)
+
+    def _update_levels(self, done, success, fell):
+        """The curriculum's level moves of the envs that ended this step."""
+        L = self.config.curriculum_levels
+        x_half = self.config.start_x + 0.5 * (self._terrain.end_x - self.config.start_x)
+        up = done & success
+        down = done & (fell | (~success & (self._q[:, 0] < x_half)))
+        top = up & (self._level >= L - 1)
+        self._level = np.clip(self._level + up - down, 0, L - 1)
+        if top.any():
+            self._level[top] = self.np_random.integers(0, L, int(top.sum()))
+
+    def curriculum_levels(self) -> np.ndarray:
+        """(num_envs,) the curriculum difficulty in [0, 1] each env's next course is drawn at
+        (all 1.0 with the curriculum off)."""
+        if not self.config.curriculum:
+            return np.ones(self.num_envs)
+        return self._level / (self.config.curriculum_levels - 1)
+
     def _reset_idx(self, ids):
         if len(ids) == 0:
             return
-        batch = self._pool.take(len(ids))
+        batch = self._take_courses(ids)
         self.sim.set_terrain(batch, ids)
         if self._terrain is None:
             self._terrain = TerrainBatch.stack([batch[0]] * self.num_envs, n_samples=batch.heights.shape[1],
@@ -293,6 +335,11 @@ class QuadVecEnv(VectorEnv):
         }
         for k, v in terms.items():
             info[f"reward_{k}"] = v
+        if self.config.curriculum:
+            ended = (terminated | truncated) & ~pending
+            if ended.any():
+                self._update_levels(ended, success, fell)
+            info["curriculum_level"] = self.curriculum_levels()
         stepped = ~pending
         for k in list(info):
             info[f"_{k}"] = stepped.copy() if pending.any() else ones
@@ -342,7 +389,10 @@ class QuadVecEnv(VectorEnv):
             obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
             rng=self.np_random.bit_generator.state, blowup_count=self.blowup_count,
             pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in _TERRAIN_FIELDS},
-            pool_next=pool._next, pending=self._pending.copy(),
+            pool_next=pool._next, pending=self._pending.copy(), level=self._level.copy(),
+            level_pools=None if self._level_pools is None else [
+                (None if p._batch is None else {f: getattr(p._batch, f).copy() for f in _TERRAIN_FIELDS}, p._next)
+                for p in self._level_pools],
         )
 
     def set_state_dict(self, d: dict) -> None:
@@ -360,10 +410,15 @@ class QuadVecEnv(VectorEnv):
         self._last_lidar = d["last_lidar"].copy()
         self.np_random.bit_generator.state = d["rng"]
         self.blowup_count = d["blowup_count"]
-        self._pool = CoursePool(self.np_random, self.config.course, size=self.config.pool_size)
-        if d["pool_batch"] is not None:
-            self._pool._batch = TerrainBatch(**{f: v.copy() for f, v in d["pool_batch"].items()})
-        self._pool._next = d["pool_next"]
+        self._make_pools()
+        pools = [(self._pool, (d["pool_batch"], d["pool_next"]))]
+        if self._level_pools is not None and d.get("level_pools") is not None:
+            pools += list(zip(self._level_pools, d["level_pools"]))
+        for pool, (b, nxt) in pools:
+            if b is not None:
+                pool._batch = TerrainBatch(**{f: v.copy() for f, v in b.items()})
+            pool._next = nxt
+        self._level = d.get("level", np.zeros(self.num_envs, np.int64)).copy()
         self._pending = d.get("pending", np.zeros(self.num_envs, bool)).copy()
 
     # ------------------------------------------------------------------ public read API

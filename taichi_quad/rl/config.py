@@ -36,6 +36,8 @@ class PPOConfig:
     reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
     env_kw: str = ""  # taichi_quad only: EnvConfig overrides, e.g. "max_episode_steps=1000,course.gap_depth=6"
     gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
+    course: str = ""  # taichi_quad only: course preset ("default", "challenging"); "" = the env id's
+    curriculum: bool = False  # taichi_quad only: terrain curriculum (per-env difficulty levels)
     total_steps: int = 10_000_000  # 11.5 min on the 2-core dev box; see docs/results.md
     seed: int = 0
     arch: str = "cpu"
@@ -91,12 +93,22 @@ class PPOConfig:
         if self.is_taichi_quad:
             self.env_config()  # raises ValueError on a bad reward, gains, reward_kw or env_kw
 
+    @property
+    def course_name(self) -> str:
+        """The course preset: ``course`` if set, else the registered env id's (``-v1``: challenging)."""
+        if self.course:
+            return self.course
+        from ..envs import ENV_IDS
+
+        return ENV_IDS.get(self.env_id, {}).get("course", "default")
+
     def env_config(self):
         """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe."""
         from ..envs.config import EnvConfig
 
-        return EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                        reward_kw=self.reward_kw, env_kw=self.env_kw)
+        cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
+                                       reward_kw=self.reward_kw, env_kw=self.env_kw, course=self.course_name)
+        return cfg.replace(curriculum=True) if self.curriculum else cfg
 
     @property
     def steps_per_env(self) -> int:

@@ -6,8 +6,10 @@ from .config import PPOConfig
 
 
 def env_kwargs(cfg: PPOConfig) -> dict:
-    """The taichi_quad env's constructor kwargs for this config (training and evaluation)."""
-    return dict(config=cfg.env_config())
+    """The taichi_quad env's constructor kwargs for this config (training and evaluation).
+    ``course=None`` keeps the config's course (which already holds the env id's preset and the
+    ``course.*`` overrides) where the registered id would impose its own."""
+    return dict(config=cfg.env_config(), course=None)
 
 
 def make_env(cfg: PPOConfig):

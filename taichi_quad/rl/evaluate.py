@@ -57,11 +57,18 @@ def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
     return "course"
 
 
-def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int):
-    """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``."""
+def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = ""):
+    """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``: the
+    config's course preset (or ``course``), at full difficulty (never the curriculum's levels)."""
+    import dataclasses
+
     import taichi_quad as tq
 
-    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, autoreset_mode="same_step", **env_kwargs(cfg))
+    if course:
+        cfg = dataclasses.replace(cfg, course=course)
+    kw = env_kwargs(cfg)
+    kw["config"] = kw["config"].replace(curriculum=False)
+    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, autoreset_mode="same_step", **kw)
     obs, _ = env.reset(seed=seed)
     terrains = [env.course(i) for i in range(episodes)]  # before any autoreset replaces them
     done = np.zeros(episodes, bool)
@@ -93,6 +100,8 @@ def main(argv=None, description: str = ""):
     ap.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE,
                     help="course seeds: rough seed-base, flat seed-base + 1 (default 2**20, the test set; pick another "
                          "base, e.g. 2**20 + 1000, to select checkpoints without touching the test courses)")
+    ap.add_argument("--course", default="", help="course preset to evaluate on (default: the one the policy "
+                                                 "was trained on): default, challenging")
     ap.add_argument("--out", default="")
     args = ap.parse_args(argv)
     if args.episodes < 1:
@@ -101,9 +110,14 @@ def main(argv=None, description: str = ""):
 
     init(args.arch)
     cfg, model, norm = load_policy(args.checkpoint)
-    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base)
+    if args.course:
+        from ..courses import course_config
+
+        course_config(args.course)  # a clear error for an unknown name
+    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name)
     for k, rough in enumerate((True, False)):
-        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k)
+        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k,
+                                                         course=args.course)
     print(json.dumps(out, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))

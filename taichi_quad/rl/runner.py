@@ -133,7 +133,7 @@ class Trainer:
                        term=torch.as_tensor(term, dtype=torch.float32), trunc=torch.as_tensor(trunc, dtype=torch.float32),
                        mu=mu, log_std=log_std)
             for k, val in info.items():
-                if k.startswith("reward_") and not k.startswith("_"):
+                if k.startswith(("reward_", "curriculum_")):
                     terms.setdefault(k, []).append(float(np.mean(val)))
             self.obs = nobs
         if self.norm is not None:
