@@ -125,6 +125,14 @@ class ModelConfig:
     # --- contact points ---
     body_points_per_edge: int = 5  # points on the bottom and top face each, corners included
     shin_point: bool = True  # a contact point at the middle of each lower leg
+    # legs as segments: each upper and lower leg is also a capsule of this radius tested
+    # against the terrain's convex corners (box corners, gap edges), so a corner between the
+    # leg's contact points pushes back and cannot pass through it (docs/physics.md)
+    segment_contacts: bool = True
+    segment_radius: float = 0.1  # m
+    # body outline: a terrain vertex (box or gap corner, heightfield sample) inside the body's
+    # rectangle is a body contact (a fall) even where it pokes between the body's contact points
+    body_outline: bool = True
 
     def __post_init__(self):
         for name in ("joint_lower", "joint_upper", "joint_speed_limit", "kp", "kd", "torque_limit"):
@@ -155,7 +163,7 @@ class ModelConfig:
         positive = (
             "body_length", "body_height", "body_mass", "upper_length", "lower_length",
             "upper_width", "lower_width", "upper_mass", "lower_mass", "pd_dt",
-            "contact_stiffness", "friction_stiffness",
+            "contact_stiffness", "friction_stiffness", "segment_radius",
         )
         for name in positive:
             v = getattr(self, name)

@@ -78,6 +78,10 @@ class Constants:
     body_friction: float
     n_leg_points: int
     n_body_points: int
+    segment_contacts: bool
+    segment_radius: float
+    body_outline: bool
+    body_half: Tuple[float, float]  # half length, half height
 
     @classmethod
     def from_model(cls, model: Model) -> "Constants":
@@ -94,6 +98,8 @@ class Constants:
             contact_stiffness=cfg.contact_stiffness, contact_damping=cfg.contact_damping,
             friction_stiffness=cfg.friction_stiffness, friction_damping=cfg.friction_damping, friction=cfg.friction,
             body_friction=cfg.body_friction, n_leg_points=model.n_leg_points, n_body_points=model.n_body_points,
+            segment_contacts=bool(cfg.segment_contacts), segment_radius=float(cfg.segment_radius),
+            body_outline=bool(cfg.body_outline), body_half=(0.5 * cfg.body_length, 0.5 * cfg.body_height),
         )
 
     @property
@@ -295,6 +301,58 @@ def contact_law(P: ti.template(), p, v, d, n, a_prev, was, mu):
     s = ti.select(ft != ft0, -ft / P.friction_stiffness, s0)
     return (ti.Vector([fn * n[0] + ft * tx, fn * n[1] + ft * ty]), ti.Vector([p[0] - s * tx, p[1] - s * ty]),
             ti.select(ft != ft0, 1, 0))
+
+
+@ti.func
+def segment_corner(a, u, length, c):
+    """Corner c against the segment from a along unit u of ``length``: (s, rel, cr): the
+    clamped coordinate of the closest point, c minus that point, and cross(u, c - a) (> 0:
+    the corner is on the segment's left)."""
+    rel = c - a
+    s = ti.min(ti.max(rel[0] * u[0] + rel[1] * u[1], 0.0), length)
+    return s, rel - s * u, u[0] * rel[1] - u[1] * rel[0]
+
+
+@ti.func
+def segment_contact_geometry(P: ti.template(), u, s, off, cr, side, length):
+    """Penetration d (< 0: touching) and the terrain's outward normal n at a leg capsule of
+    radius ``segment_radius`` touching a corner: on the segment's interior the distance is
+    measured on the side the corner touched first (``side`` = +-1), so a corner pushed
+    across the axis gives a deeper penetration, never a release; beyond an end, radially."""
+    d = 0.0
+    n = ti.Vector([0.0, 1.0])
+    if s > 0.0 and s < length:
+        d = side * cr - P.segment_radius
+        n = -side * perp(u)
+    else:
+        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
+        d = dist - P.segment_radius
+        n = -off / ti.max(dist, 1e-9)
+    return d, n
+
+
+@ti.func
+def segment_contact_law(P: ti.template(), u, v, d, n, s, s_anchor, mu):
+    """The penalty law of a segment contact: the normal spring-damper and a tangential stick
+    spring along the leg from the material coordinate ``s_anchor`` that touched first to the
+    one touching now (``s``), capped by Coulomb.  Returns (force on the leg, new anchor)."""
+    vn = v[0] * n[0] + v[1] * n[1]
+    fn = ti.max(-P.contact_stiffness * d - P.contact_damping * vn, 0.0)
+    ft0 = -P.friction_stiffness * (s_anchor - s) - P.friction_damping * (v[0] * u[0] + v[1] * u[1])
+    fmax = mu * fn
+    ft = ti.min(ti.max(ft0, -fmax), fmax)
+    sa = ti.select(ft != ft0, s - ft / P.friction_stiffness, s_anchor)
+    return fn * n + ft * u, sa
+
+
+@ti.func
+def point_in_body(P: ti.template(), cs, X, w):
+    """Whether world point w lies inside the body's rectangle (centre X, (cos, sin) cs)."""
+    dx = w[0] - X[0]
+    dy = w[1] - X[1]
+    lx = cs[0] * dx + cs[1] * dy
+    ly = -cs[1] * dx + cs[0] * dy
+    return ti.abs(lx) < P.body_half[0] and ti.abs(ly) < P.body_half[1]
 
 
 # ----------------------------------------------------------------------------- the solve

@@ -8,8 +8,11 @@
 A ray starts at ``LidarConfig.origin`` (body frame when ``body_frame``), at the fan angle plus
 the body's pitch.  It first skips straight down to the terrain's local height bound (nothing
 is hit above it), then marches by the SDF distance, at least ``min_step`` per step, for at
-most ``max_steps`` steps.  After a step into the solid, regula falsi (Illinois) on the last
-interval finds the crossing (exact on straight pieces).  The reading is distance / range in
+most ``max_steps`` steps.  A step longer than the SDF distance is taken only if the SDF at
+its end proves (1-Lipschitz: d_start + d_end >= step) that no solid lies between, so no
+feature, however thin, is stepped over; otherwise the ray steps by the distance alone.
+After a step into the solid, regula falsi (Illinois) on the last interval finds the crossing
+(exact on straight pieces).  The reading is distance / range in
 [0, 1]; 1 means nothing was hit within ``max_range``.
 """
 from dataclasses import dataclass
@@ -101,7 +104,15 @@ def cast(L: ti.template(), terrain: ti.template(), e, x, y, th, ray_angle):
             break
         lo = t
         dlo = d
-        t = ti.min(t + ti.max(d, L.min_step), R)
+        step = d
+        if d < L.min_step:
+            # a forced step beyond the safe distance d: keep it only where the SDF at its end
+            # rules out solid on the way (or lands inside, which the next iteration refines)
+            t1 = ti.min(t + L.min_step, R)
+            d1, _n1 = terrain.sdf(e, o + t1 * dirv)
+            if d1 < 0.0 or d + d1 >= t1 - t:
+                step = t1 - t
+        t = ti.min(t + step, R)
     return ti.min(res, R) / R
 
 

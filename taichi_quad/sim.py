@@ -110,6 +110,14 @@ class Simulator:
         self.qd = ti.field(float, shape=(N, N_Q))
         self.anchor = ti.Vector.field(2, float, shape=(N, n_cp))
         self.in_contact = ti.field(ti.i32, shape=(N, n_cp))
+        # segment contacts (ModelConfig.segment_contacts), one slot per leg link, 2 k + link:
+        # in contact, the corner's index, the side it touched (+-1) and the stick anchor
+        # (material coordinate along the link, m)
+        self.seg_in = ti.field(ti.i32, shape=(N, 2 * N_LEGS))
+        self.seg_corner = ti.field(ti.i32, shape=(N, 2 * N_LEGS))
+        self.seg_side = ti.field(float, shape=(N, 2 * N_LEGS))
+        self.seg_anchor = ti.field(float, shape=(N, 2 * N_LEGS))
+        self.seg_force = ti.Vector.field(2, float, shape=(N, 2 * N_LEGS))
         # ---- control ----
         self.target = ti.field(float, shape=(N, N_JOINTS))
         self.body_force = ti.Vector.field(3, float, shape=N)  # Fx (N), Fy (N), torque (Nm)
@@ -331,6 +339,12 @@ class Simulator:
         return self._read(self.qdd_sq_mean)
 
     @property
+    def segment_forces(self) -> np.ndarray:
+        """(n_envs, 8, 2) world-frame forces (N) of the legs' segment contacts at the last
+        substep, slot 2 k + link (link 0 upper, 1 lower leg of leg k)."""
+        return self._read(self.seg_force, vec=True)
+
+    @property
     def contact_forces(self) -> np.ndarray:
         """(n_envs, n_contact_points, 2) world-frame contact forces (N) at the last substep;
         points are leg-major (leg 0: knee, shin, foot; ...) then the body points."""
@@ -418,6 +432,9 @@ class Simulator:
             for k in range(N_LEGS):
                 self.foot_contact[e, k] = 0
                 self.foot_contact_frac[e, k] = 0.0
+            for c in range(2 * N_LEGS):
+                self.seg_in[e, c] = 0
+                self.seg_force[e, c] = ti.Vector([0.0, 0.0])
             self.body_contact[e] = 0
             self.blowup[e] = 0
 
@@ -518,6 +535,17 @@ class Simulator:
                     Qk += dyn.cross(r2, F)
                     if self.leg_pts_lower[j]:
                         feet[k] = 1
+            if ti.static(P.segment_contacts):
+                for link in ti.static(range(2)):
+                    F, r0, r1, r2, touching = self._segment_contact(e, k, link, K, q, qd, hbound)
+                    if touching:
+                        Qb += ti.Vector([F[0], F[1], dyn.cross(r0, F)])
+                        Fext += F
+                        Text += dyn.cross(r0, F)
+                        Qa += dyn.cross(r1, F)
+                        Qk += dyn.cross(r2, F)
+                        if link == 1:
+                            feet[k] = 1
             Qj[2 * k] = Qa
             Qj[2 * k + 1] = Qk
         body = 0
@@ -529,7 +557,108 @@ class Simulator:
                 Fext += F
                 Text += dyn.cross(r0, F)
                 body = 1
+        if ti.static(P.body_outline):
+            if body == 0 and self._outline_touches(e, q, cs, hbound):
+                body = 1
         return Qb, Qj, Fext, Text, feet, body
+
+    @ti.func
+    def _segment_contact(self, e, k: ti.template(), link: ti.template(), K, q, qd, hbound):
+        """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
+        (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
+        nearest corner within the radius and keeps it until it lets go."""
+        P = self.consts
+        slot = ti.static(2 * k + link)
+        L = ti.static(P.upper_length if link == 0 else P.lower_length)
+        rh, u1, u2 = dyn.leg_frame(k, K)
+        X = ti.Vector([q[0], q[1]])
+        a = X + rh
+        u = u1
+        if ti.static(link == 1):
+            a = X + rh + P.upper_length * u1
+            u = u2
+        F = ti.Vector([0.0, 0.0])
+        r0 = ti.Vector([0.0, 0.0])
+        r1 = ti.Vector([0.0, 0.0])
+        r2 = ti.Vector([0.0, 0.0])
+        touching = 0
+        low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
+        if low >= hbound:
+            self._seg_release(e, slot)
+        else:
+            ci = -1
+            side = 1.0
+            if self.seg_in[e, slot]:
+                ci = self.seg_corner[e, slot]
+                side = self.seg_side[e, slot]
+            else:
+                best = P.segment_radius
+                mid_x = a[0] + 0.5 * L * u[0]
+                half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
+                for c in range(self.terrain.n_corners[e]):
+                    w = self.terrain.corners[e, c]
+                    if ti.abs(w[0] - mid_x) <= half_x:
+                        s_c, off, cr = dyn.segment_corner(a, u, L, w)
+                        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
+                        if dist < best:
+                            best = dist
+                            ci = c
+                            side = ti.select(cr >= 0.0, 1.0, -1.0)
+            if ci < 0:
+                self._seg_release(e, slot)
+            else:
+                s_c, off, cr = dyn.segment_corner(a, u, L, self.terrain.corners[e, ci])
+                d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
+                if d < 0.0:
+                    lp = ti.Vector([ti.cast(link, float), s_c])
+                    r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
+                    s_anchor = ti.select(self.seg_in[e, slot] != 0, self.seg_anchor[e, slot], s_c)
+                    F, sa = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
+                    touching = 1
+                    self.seg_in[e, slot] = 1
+                    self.seg_corner[e, slot] = ci
+                    self.seg_side[e, slot] = side
+                    self.seg_anchor[e, slot] = sa
+                    self.seg_force[e, slot] = F
+                else:
+                    self._seg_release(e, slot)
+        return F, r0, r1, r2, touching
+
+    @ti.func
+    def _seg_release(self, e, slot):
+        if self.seg_in[e, slot]:
+            self.seg_in[e, slot] = 0
+            self.seg_force[e, slot] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _outline_touches(self, e, q, cs, hbound):
+        """Whether a terrain vertex (a corner or a heightfield sample) lies inside the body's
+        rectangle: the body contact its contact points can miss."""
+        P = self.consts
+        hx = ti.static(P.body_half[0])
+        hy = ti.static(P.body_half[1])
+        low = q[1] - ti.abs(cs[1]) * hx - cs[0] * hy
+        hit = 0
+        if low < hbound:
+            X = ti.Vector([q[0], q[1]])
+            reach = ti.abs(cs[0]) * hx + ti.abs(cs[1]) * hy
+            for c in range(self.terrain.n_corners[e]):
+                w = self.terrain.corners[e, c]
+                if ti.abs(w[0] - X[0]) <= reach:
+                    if dyn.point_in_body(P, cs, X, w):
+                        hit = 1
+            x0 = self.terrain.x0[e]
+            dx = self.terrain.dx[e]
+            i0 = ti.max(ti.cast(ti.floor((X[0] - reach - x0) / dx), ti.i32), 0)
+            i1 = ti.min(ti.cast(ti.ceil((X[0] + reach - x0) / dx), ti.i32), self.terrain.n_samples - 1)
+            for i in range(i0, i1 + 1):
+                w = ti.Vector([x0 + i * dx, self.terrain.h[e, i]])
+                if dyn.point_in_body(P, cs, X, w):
+                    # a heightfield sample inside a gap is not solid
+                    d, _n = self.terrain.sdf(e, w)
+                    if d <= 1e-6:
+                        hit = 1
+        return hit
 
     @ti.func
     def _substep(self, e, q, qd, tau, K, cs, A, B, D):

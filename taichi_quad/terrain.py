@@ -222,6 +222,40 @@ def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
     return out + 1e-6
 
 
+def terrain_corners(h, x0, dx, boxes, n_boxes, gaps, n_gaps):
+    """Convex corners per row: the 4 corners of each live box, then the 2 top corners of each
+    live gap (its edges at the heightfield's height), packed first; shapes (n, 4 B + 2 G, 2)
+    and (n,) counts."""
+    n, nb = boxes.shape[0], boxes.shape[1]
+    ng = gaps.shape[1]
+    out = np.zeros((n, 4 * nb + 2 * ng, 2))
+    live = np.zeros((n, 4 * nb + 2 * ng), bool)
+    for j, (ix, iy) in enumerate(((0, 2), (1, 2), (0, 3), (1, 3))):
+        out[:, j:4 * nb:4, 0] = boxes[:, :, ix]
+        out[:, j:4 * nb:4, 1] = boxes[:, :, iy]
+        live[:, j:4 * nb:4] = np.arange(nb)[None, :] < np.asarray(n_boxes)[:, None]
+    ns = h.shape[1]
+    for j in range(2):
+        x = gaps[:, :, j]
+        u = (x - x0[:, None]) / dx[:, None]
+        i = np.clip(np.floor(u), 0, ns - 2).astype(np.int64)
+        t = np.clip(u - i, 0.0, 1.0)
+        rows = np.arange(n)[:, None]
+        y = h[rows, i] + t * (h[rows, i + 1] - h[rows, i])
+        sl = slice(4 * nb + j, None, 2)
+        out[:, sl, 0] = x
+        out[:, sl, 1] = y
+        live[:, sl] = np.arange(ng)[None, :] < np.asarray(n_gaps)[:, None]
+    order = np.argsort(~live, axis=1, kind="stable")  # live corners first
+    out = np.take_along_axis(out, order[:, :, None], axis=1)
+    return out, live.sum(1).astype(np.int32)
+
+
+def terrain_corners_of(batch: "TerrainBatch"):
+    """:func:`terrain_corners` of a :class:`TerrainBatch`: (n, 4 B + 2 G, 2) and (n,) counts."""
+    return terrain_corners(batch.heights, batch.x0, batch.dx, batch.boxes, batch.n_boxes, batch.gaps, batch.n_gaps)
+
+
 # ----------------------------------------------------------------------
 # NumPy SDF (reference twin of TerrainField.sdf)
 # ----------------------------------------------------------------------

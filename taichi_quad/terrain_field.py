@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 import taichi as ti
 
-from .terrain import GAP_TOP, TerrainBatch, height_bounds
+from .terrain import GAP_TOP, TerrainBatch, height_bounds, terrain_corners
 
 
 @ti.data_oriented
@@ -34,6 +34,11 @@ class TerrainField:
         self.n_gaps = ti.field(ti.i32, shape=n_envs)
         self.end_x = ti.field(float, shape=n_envs)
         self.hbound = ti.field(float, shape=(n_envs, n_samples))
+        # convex corners the legs' segment contacts test: every box corner and the two top
+        # corners of every gap (where its walls meet the ground)
+        self.max_corners = 4 * self.max_boxes + 2 * self.max_gaps
+        self.corners = ti.Vector.field(2, float, shape=(n_envs, self.max_corners))
+        self.n_corners = ti.field(ti.i32, shape=n_envs)
         self.bound_halfwidth = float(bound_halfwidth)
         self.dx.fill(1.0)
 
@@ -64,18 +69,20 @@ class TerrainField:
         end = np.where(np.isfinite(batch.end_x), batch.end_x, 1e30)
         hb = height_bounds(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64), boxes,
                            batch.n_boxes, self.bound_halfwidth)
+        corners, n_corners = terrain_corners(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64),
+                                             boxes, batch.n_boxes, gaps, batch.n_gaps)
         f = np.float64 if self.h.dtype == ti.f64 else np.float32
         self._write(
             np.ascontiguousarray(env_ids, dtype=np.int32), h.astype(f), np.asarray(batch.x0, f),
             np.asarray(batch.dx, f), boxes.astype(f), batch.n_boxes.astype(np.int32), gaps.astype(f),
-            batch.n_gaps.astype(np.int32), end.astype(f), hb.astype(f),
+            batch.n_gaps.astype(np.int32), end.astype(f), hb.astype(f), corners.astype(f), n_corners,
         )
 
     @ti.kernel
     def _write(self, ids: ti.types.ndarray(), h: ti.types.ndarray(), x0: ti.types.ndarray(),
                dx: ti.types.ndarray(), boxes: ti.types.ndarray(), nb: ti.types.ndarray(),
                gaps: ti.types.ndarray(), ng: ti.types.ndarray(), end: ti.types.ndarray(),
-               hb: ti.types.ndarray()):
+               hb: ti.types.ndarray(), corners: ti.types.ndarray(), nc: ti.types.ndarray()):
         ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
         for r in range(ids.shape[0]):
             e = ids[r]
@@ -88,6 +95,9 @@ class TerrainField:
                 self.boxes[e, b] = ti.Vector([boxes[r, b, 0], boxes[r, b, 1], boxes[r, b, 2], boxes[r, b, 3]])
             for g in range(self.max_gaps):
                 self.gaps[e, g] = ti.Vector([gaps[r, g, 0], gaps[r, g, 1], gaps[r, g, 2]])
+            for c in range(self.max_corners):
+                self.corners[e, c] = ti.Vector([corners[r, c, 0], corners[r, c, 1]])
+            self.n_corners[e] = nc[r]
             self.n_boxes[e] = nb[r]
             self.n_gaps[e] = ng[r]
             self.end_x[e] = end[r]

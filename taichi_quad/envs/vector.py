@@ -380,7 +380,8 @@ class QuadVecEnv(VectorEnv):
     def get_state_dict(self) -> dict:
         """Everything needed to continue exactly where this env is (for checkpoints)."""
         sim = self.sim
-        fields = ("q", "qd", "anchor", "in_contact", "target", "body_force", "blowup", "foot_contact")
+        fields = ("q", "qd", "anchor", "in_contact", "target", "body_force", "blowup", "foot_contact", "seg_in",
+                  "seg_corner", "seg_side", "seg_anchor")
         pool = self._pool
         return dict(
             sim={f: getattr(sim, f).to_numpy() for f in fields},
