@@ -223,12 +223,12 @@ def fig_torque_acc(runs, path):
     plt.close(fig)
 
 
-def get_rollout(policy, seed, rough, out_dir: Path, recollect=False, max_steps=0):
+def get_rollout(policy, seed, rough, out_dir: Path, recollect=False, max_steps=0, course=""):
     name = policy if policy in ro.BUILTIN else Path(policy).stem
-    path = out_dir / "rollouts" / f"{name}_seed{seed}{'' if rough else '_flat'}.npz"
+    path = out_dir / "rollouts" / f"{name}_seed{seed}{'' if rough else '_flat'}{'_' + course if course else ''}.npz"
     if path.exists() and not recollect:
         return ro.load(path)
-    res = ro.collect(policy, seed, rough, max_steps=max_steps)
+    res = ro.collect(policy, seed, rough, max_steps=max_steps, course=course)
     ro.save(res, path)
     return ro.load(path)
 
@@ -259,6 +259,7 @@ def main(argv=None):
                     help="second policy for the side-by-side figures ('' for none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--flat", action="store_true")
+    ap.add_argument("--course", default="", help="course preset (default, challenging); default: the policy's own")
     ap.add_argument("--steps", type=int, default=0, help="stop rollouts after this many steps (0: episode limit)")
     ap.add_argument("--rollout", default="", help="plot this saved rollout instead of collecting")
     ap.add_argument("--compare-rollout", default="")
@@ -275,12 +276,12 @@ def main(argv=None):
         if p and p not in ro.BUILTIN and not args.rollout and not Path(p).exists():
             ap.error(f"policy file {p} does not exist")
     d = ro.load(args.rollout) if args.rollout else get_rollout(args.policy, args.seed, not args.flat, out,
-                                                               args.recollect, args.steps)
+                                                               args.recollect, args.steps, args.course)
     others = []
     if args.compare_rollout:
         others.append(ro.load(args.compare_rollout))
     elif args.compare:
-        others.append(get_rollout(args.compare, d["seed"], d["rough"], out, args.recollect, args.steps))
+        others.append(get_rollout(args.compare, d["seed"], d["rough"], out, args.recollect, args.steps, args.course))
     written, name, stats = make_all(d, others, out)
     print(f"{_label(d)}: gait {name}, stride period {stats['period']:.3f} s, duty {np.round(stats['duty'], 2)}")
     for p in written:

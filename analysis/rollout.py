@@ -23,7 +23,7 @@ def main(argv=None):
     import taichi_quad as tq
 
     tq.init(args.arch)
-    res = collect(args.policy, args.seed, not args.flat, args.any_course, args.steps)
+    res = collect(args.policy, args.seed, not args.flat, args.any_course, args.steps, course=args.course)
     out = args.out or f"figures/rollouts/{Path(args.policy).stem}_seed{res['seed']}.npz"
     save(res, out)
     print(f"{res['outcome']} after {len(res['action'])} steps, x = {res['q'][-1, 0]:.1f} m; wrote {out}")

@@ -29,7 +29,8 @@ def main(argv=None):
     import taichi_quad as tq
 
     tq.init(args.arch)
-    frames, outcome, seed = record(args.policy, args.seed, not args.flat, args.steps, args.size, args.any_course)
+    frames, outcome, seed = record(args.policy, args.seed, not args.flat, args.steps, args.size, args.any_course,
+                                   course=args.course)
     print(f"{len(frames)} frames (course seed {seed}): {outcome}")
     write(frames, args.mp4, args.gif, gif_half_size=True)
 

@@ -21,10 +21,11 @@ from taichi_quad.config import N_JOINTS
 from taichi_quad.provenance import bench_parser, bench_start, write_json
 
 
-def bench_sim(n, seconds, rng, lidar=tq.LidarConfig()):
-    cfg = tq.ModelConfig()
-    sim = tq.Simulator(n, cfg, lidar=lidar)
-    pool = tq.CoursePool(rng, size=256)
+def bench_sim(n, seconds, rng, lidar=tq.LidarConfig(), cfg=None, course=None):
+    cfg = tq.ModelConfig() if cfg is None else cfg
+    course = tq.CourseConfig() if course is None else course
+    sim = tq.Simulator(n, cfg, lidar=lidar, terrain_samples=course.n_samples)
+    pool = tq.CoursePool(rng, cfg=course, size=256)
     sim.random_courses(pool)
     stance = sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.0, x=5.0)
     sim.set_state(np.tile(stance, (n, 1)))

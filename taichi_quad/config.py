@@ -252,7 +252,8 @@ class LidarConfig:
     angle_max: float = -12.0  # deg, last ray
     origin: Tuple[float, float] = (4.55, 0.0)  # m, body frame: the front face of the body
     body_frame: bool = True  # rays turn with the body (False: world-fixed fan)
-    min_step: float = 0.1  # m, smallest march step; features thinner than this may be missed
+    min_step: float = 0.1  # m, smallest march step (taken only where the SDF proves it empty)
+    safe_steps: bool = True  # False: the old march, whose min_step could step over thin features
     max_steps: int = 96  # march iterations before giving up (reported as no hit)
     tolerance: float = 1e-4  # m, hit accuracy
 

@@ -28,8 +28,18 @@ EXPERIMENTS = {
                      (91, 7), (92, 5)),
     "paper_gains": ("5 with the paper's gains (Kp 100, Kd 2/1)", "--reward drs --gains paper --total-steps 2000000", (91, 7),
                     (92, 5)),
+    # the challenging course (TaichiQuad-v1): docs/challenging.md
+    "hard_drs": ("DRS, vx=4, challenging course", "--reward drs --course challenging", None, None),
+    "hard_blind_drs": ("DRS, blind, challenging course", "--reward drs --blind true --course challenging", None, None),
+    "hard_drs_curriculum": ("DRS, challenging course, terrain curriculum",
+                            "--reward drs --course challenging --curriculum true", None, None),
+    "hard_blind_drs_curriculum": ("DRS, blind, challenging course, terrain curriculum",
+                                  "--reward drs --blind true --course challenging --curriculum true", None, None),
+    "hard_static_vx4": ("static, vx=4, challenging course", "--reward static --course challenging", None, None),
+    "hard_static_vxvy4": ("static, [4,0], challenging course", "--reward static --target vxvy --course challenging",
+                          None, None),
+    "hard_baseline": ("baseline, challenging course", "--reward baseline --course challenging", None, None),
 }
-
 
 
 def flags(name: str, seed=None, total_steps=None) -> list:

@@ -38,13 +38,14 @@ class LidarConstants:
     max_steps: int
     tolerance: float
     min_step: float
+    safe_steps: bool = True
     refine_iterations: int = REFINE_ITERATIONS
 
     @classmethod
     def from_config(cls, lc: LidarConfig) -> "LidarConstants":
         return cls(origin=tuple(float(v) for v in lc.origin), body_frame=bool(lc.body_frame),
                    max_range=float(lc.max_range), max_steps=int(lc.max_steps), tolerance=float(lc.tolerance),
-                   min_step=float(lc.min_step))
+                   min_step=float(lc.min_step), safe_steps=bool(lc.safe_steps))
 
 
 @ti.func
@@ -104,8 +105,9 @@ def cast(L: ti.template(), terrain: ti.template(), e, x, y, th, ray_angle):
             break
         lo = t
         dlo = d
-        step = d
-        if d < L.min_step:
+        step = ti.max(d, L.min_step)
+        if ti.static(L.safe_steps) and d < L.min_step:
+            step = d
             # a forced step beyond the safe distance d: keep it only where the SDF at its end
             # rules out solid on the way (or lands inside, which the next iteration refines)
             t1 = ti.min(t + L.min_step, R)

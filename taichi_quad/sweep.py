@@ -279,6 +279,8 @@ def main(argv=None):
     ap.add_argument("--total-steps", type=int, default=None, help="override every experiment's training length")
     ap.add_argument("--eval-episodes", type=int, default=500, help="test courses per terrain per trial")
     ap.add_argument("--ppo", default="", help="more rl/ppo.py flags for every trial, e.g. '--envs 64'")
+    ap.add_argument("--course", default="", help="train and evaluate every trial on this course preset "
+                                                 "(default, challenging) instead of its experiment's own")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
     if args.list:
@@ -290,8 +292,14 @@ def main(argv=None):
     import shlex
 
     try:
+        extra = shlex.split(args.ppo)
+        if args.course:
+            from .courses import course_config
+
+            course_config(args.course)  # a clear error for an unknown preset
+            extra += ["--course", args.course]
         s = run_sweep(names, args.seeds, args.name, args.storage, args.cpus_per_trial, args.total_steps,
-                      shlex.split(args.ppo), args.eval_episodes, address=args.address)
+                      extra, args.eval_episodes, address=args.address)
     except ValueError as exc:
         ap.error(str(exc))
     print(markdown(s))

@@ -38,7 +38,7 @@ def parse_script(text: str) -> dict:
 class Player:
     """The viewer's state machine (independent of pygame: :meth:`press` takes key names)."""
 
-    def __init__(self, paths, rough: bool, seed: int, size=(800, 450)):
+    def __init__(self, paths, rough: bool, seed: int, size=(800, 450), course: str = ""):
         import taichi_quad as tq
         from taichi_quad.envs.render import Renderer
         from taichi_quad.rl.env import env_kwargs
@@ -49,7 +49,9 @@ class Player:
             cfg, model, norm = load_policy(p)
             self.policies.append(dict(name=Path(p).stem, cfg=cfg, model=model, norm=norm, blind=bool(cfg.blind)))
         kw = env_kwargs(self.policies[0]["cfg"])
-        kw["config"] = kw["config"].__class__(**{**kw["config"].__dict__, "blind": False})
+        kw["config"] = kw["config"].replace(blind=False, curriculum=False)
+        if course:
+            kw["course"] = course
         self.env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset_mode="disabled", **kw)
         self.renderer = Renderer(*size)
         self.lidar_slice = tq.envs.OBS_LAYOUT["lidar"]
@@ -124,7 +126,10 @@ class Player:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("policies", nargs="*", help="policy files (default: policies/drs.pt first, then the others in policies/)")
-    ap.add_argument("--course", default="rough", choices=["rough", "flat"])
+    ap.add_argument("--course", default="", choices=["", "default", "challenging", "rough", "flat"],
+                    help="course preset (default: the first policy's own); 'rough' / 'flat' (older spelling): the "
+                         "default course, rough or flat")
+    ap.add_argument("--flat", action="store_true", help="flat ground instead of rough")
     ap.add_argument("--seed", type=int, default=0, help="first course seed (r takes the next)")
     ap.add_argument("--size", type=int, nargs=2, default=[800, 450], metavar=("W", "H"))
     ap.add_argument("--fps", type=float, default=25.0, help="frames per second (0: as fast as it runs)")
@@ -154,7 +159,9 @@ def main(argv=None):
     import taichi_quad as tq
 
     tq.init(args.arch)
-    pl = Player(paths, args.course == "rough", args.seed, tuple(args.size))
+    rough = not args.flat and args.course != "flat"
+    preset = "default" if args.course in ("rough", "flat") else args.course
+    pl = Player(paths, rough, args.seed, tuple(args.size), course=preset)
     pg = win.pg
     names = {pg.K_SPACE: "space", pg.K_RIGHT: "right", pg.K_PERIOD: ".", pg.K_r: "r", pg.K_l: "l", pg.K_p: "p",
              pg.K_TAB: "tab", pg.K_q: "q", pg.K_ESCAPE: "escape"}

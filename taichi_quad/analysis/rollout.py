@@ -57,6 +57,7 @@ def add_episode_args(ap, steps_help: str = "stop after this many steps (0: the e
     ap.add_argument("--policy", default=str(SHIPPED), help="checkpoint, exported policy, or random|stand")
     ap.add_argument("--seed", type=int, default=0, help="first course seed to try")
     ap.add_argument("--flat", action="store_true", help="flat ground instead of rough")
+    ap.add_argument("--course", default="", help="course preset (default, challenging); default: the policy's own")
     ap.add_argument("--any-course", action="store_true", help="take the first course, gap and stump or not")
     ap.add_argument("--steps", type=int, default=0, help=steps_help)
     ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
@@ -67,15 +68,21 @@ def has_gap_and_stump(terrain) -> bool:
     return len(terrain.gaps) > 0 and len(terrain.boxes) > 0
 
 
-def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = False, **env_kw):
+def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = False, course: str = "", **env_kw):
     """A one-env QuadVecEnv (no autoreset) for ``ctl``'s env config, reset onto the first course
-    from ``seed`` upwards with a gap and a stump (or the first course if ``any_course``).
-    Returns (env, first observation, the course seed used)."""
+    from ``seed`` upwards with a gap and a stump (or the first course if ``any_course``), of
+    preset ``course`` (default: the policy's own).  Returns (env, first observation, the course
+    seed used)."""
     import taichi_quad as tq
     from taichi_quad.envs.vector import ensure_taichi
 
     ensure_taichi()
-    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **env_kw, **ctl.env_kwargs)
+    kw = dict(ctl.env_kwargs)
+    if "config" in kw:
+        kw["config"] = kw["config"].replace(curriculum=False)
+    if course:
+        kw["course"] = course
+    env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **env_kw, **kw)
     s = seed
     obs, _ = env.reset(seed=s)
     while not any_course and not has_gap_and_stump(env.course(0)):
@@ -87,10 +94,11 @@ def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = Fals
     return env, obs, s
 
 
-def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = False, max_steps: int = 0) -> dict:
+def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = False, max_steps: int = 0,
+            course: str = "") -> dict:
     """Run one deterministic episode; returns the arrays described in the module docstring."""
     ctl = Controller(policy if policy is not None else SHIPPED, seed)
-    env, obs, s = open_course(ctl, seed, rough, any_course)
+    env, obs, s = open_course(ctl, seed, rough, any_course, course=course)
     terrain = env.course(0)
     T = max_steps or env.config.max_episode_steps
     rec = {k: [] for k in ("q", "qd", "foot_contact", "lidar")}

@@ -4,11 +4,12 @@ from pathlib import Path
 from . import rollout as ro
 
 
-def record(policy, seed=0, rough=True, steps=0, size=(600, 400), any_course=False):
+def record(policy, seed=0, rough=True, steps=0, size=(600, 400), any_course=False, course=""):
     """Frames (list of (H, W, 3) uint8), the outcome and the course seed of one deterministic
     episode of ``policy`` (a checkpoint, an exported policy, or ``random`` / ``stand``)."""
     ctl = ro.Controller(policy, seed)
-    env, obs, s = ro.open_course(ctl, seed, rough, any_course, render_mode="rgb_array", render_size=tuple(size))
+    env, obs, s = ro.open_course(ctl, seed, rough, any_course, course=course, render_mode="rgb_array",
+                                 render_size=tuple(size))
     frames = [env.render()]
     outcome = "stopped"
     for _ in range(steps or env.config.max_episode_steps):

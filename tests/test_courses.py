@@ -1,0 +1,116 @@
+"""Course presets (default, challenging), the TaichiQuad-v1 ids and the terrain curriculum."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import taichi_quad as tq
+from taichi_quad.courses import COURSES, course_config, generate_courses
+
+
+def test_presets_and_bad_names():
+    assert course_config("default") == tq.CourseConfig()
+    hard = course_config("challenging")
+    assert hard.gap_width[1] > tq.CourseConfig().gap_width[1] and hard.stump_height[1] > tq.CourseConfig().stump_height[1]
+    assert course_config("challenging", rough=False).rough is False
+    with pytest.raises(ValueError, match="course: expected one of"):
+        course_config("hardest")
+    with pytest.raises(ValueError, match="gap_width"):
+        tq.CourseConfig(gap_width=(4.0, 2.0))
+    assert set(COURSES) >= {"default", "challenging"}
+
+
+def test_obstacle_sizes_follow_the_preset_and_the_level():
+    hard = course_config("challenging")
+    rng = np.random.default_rng(0)
+    for level, (g, s) in ((None, (hard.gap_width, hard.stump_height)), (0.0, (hard.easy_gap_width, hard.easy_stump_height)),
+                          (1.0, (hard.gap_width, hard.stump_height))):
+        b = generate_courses(400, rng, hard, level=level)
+        widths = np.concatenate([b.gaps[i, : b.n_gaps[i], 1] - b.gaps[i, : b.n_gaps[i], 0] for i in range(b.n)])
+        heights = np.concatenate([b.boxes[i, : b.n_boxes[i], 3] - b.heights[i, np.searchsorted(
+            -hard.lead + hard.dx * np.arange(hard.n_samples), 0.5 * (b.boxes[i, : b.n_boxes[i], 0] +
+                                                                       b.boxes[i, : b.n_boxes[i], 1]))]
+                                  for i in range(b.n)])
+        assert g[0] - 1e-9 <= widths.min() and widths.max() <= g[1] + 1e-9
+        assert widths.max() - widths.min() > 0.8 * (g[1] - g[0])  # the whole range is drawn
+        assert s[0] - 0.05 <= heights.min() and heights.max() <= s[1] + 0.05
+    half = hard.ranges_at(0.5)[0]
+    assert half == pytest.approx((0.5 * (hard.gap_width[0] + hard.easy_gap_width[0]),
+                                  0.5 * (hard.gap_width[1] + hard.easy_gap_width[1])))
+
+
+def test_v1_ids_and_the_trainer_config_pick_the_challenging_course(f32):
+    env = gym.make_vec("TaichiQuad-v1", num_envs=2)
+    assert env.config.course == course_config("challenging") and env.config.course.rough
+    flat = gym.make_vec("TaichiQuadFlat-v1", num_envs=2, course=None, config=tq.envs.EnvConfig())
+    assert flat.config.course.gap_width == tq.CourseConfig().gap_width  # course=None keeps the config's
+    from taichi_quad.rl.config import PPOConfig
+
+    assert PPOConfig(env_id="TaichiQuad-v1").course_name == "challenging"
+    assert PPOConfig(course="challenging").env_config().course.gap_width == course_config("challenging").gap_width
+    # course.* overrides apply on top of the preset
+    cfg = PPOConfig(course="challenging", env_kw="course.gap_depth=5").env_config()
+    assert cfg.course.gap_depth == 5 and cfg.course.gap_width == course_config("challenging").gap_width
+
+
+def test_curriculum_levels_move_and_draw_courses_at_the_level(f32):
+    cfg = tq.envs.EnvConfig(course=course_config("challenging"), curriculum=True, curriculum_levels=5)
+    env = tq.QuadVecEnv(num_envs=6, config=cfg, autoreset_mode="same_step")
+    env.reset(seed=0)
+    assert (env.curriculum_levels() == 0).all()
+    g0 = env.courses()
+    widths = g0.gaps[..., 1] - g0.gaps[..., 0]
+    assert widths[g0.gaps[..., 1] > 0].max() <= cfg.course.easy_gap_width[1] + 1e-6  # level 0: the easy range
+    n = env.num_envs
+    done = np.ones(n, bool)
+    succ = np.array([1, 1, 0, 0, 0, 0], bool)
+    fell = np.array([0, 0, 1, 0, 0, 0], bool)
+    env._level[:] = [0, 4, 2, 2, 2, 0]
+    env._q[:, 0] = [100, 100, 30, 30, 80, 80]  # envs 3: timed out short of half the course; 4: beyond it
+    env._update_levels(done, succ, fell)
+    lv = env._level
+    assert lv[0] == 1 and lv[2] == 1 and lv[3] == 1 and lv[4] == 2 and lv[5] == 0
+    assert 0 <= lv[1] <= 4  # crossed at the top level: sent to a random level
+    env._level[:] = 4
+    env._reset_idx(np.arange(n))
+    top = env.courses()
+    widths = top.gaps[..., 1] - top.gaps[..., 0]
+    assert widths[top.gaps[..., 1] > 0].max() > cfg.course.easy_gap_width[1]  # top level: the hard range
+    _, _, _, _, info = env.step(np.zeros((n, 8), np.float32))
+    assert info["curriculum_level"].shape == (n,)
+    # the level and the level pools are part of the env's state (exact resume)
+    st = env.get_state_dict()
+    env2 = tq.QuadVecEnv(num_envs=6, config=cfg, autoreset_mode="same_step")
+    env2.reset(seed=5)
+    env2.set_state_dict(st)
+    assert np.array_equal(env2._level, env._level)
+    a = np.random.default_rng(0).uniform(-1, 1, (40, n, 8)).astype(np.float32)
+    for t in range(40):
+        o1 = env.step(a[t])[0]
+        o2 = env2.step(a[t])[0]
+    np.testing.assert_array_equal(o1, o2)
+
+
+def test_evaluation_ignores_the_curriculum_and_takes_a_course(f32):
+    from taichi_quad.rl.config import PPOConfig
+    from taichi_quad.rl.evaluate import run_episodes
+    from taichi_quad.rl.networks import ActorCritic
+
+    cfg = PPOConfig(course="challenging", curriculum=True, envs=4)
+    model = ActorCritic(44, 8, (8,), False, -1.0)
+    r = run_episodes(cfg, model, None, True, 3, seed=11, course="")
+    assert r["episodes"] == 3
+    import taichi_quad.rl.evaluate as ev
+
+    seen = {}
+    orig = tq.QuadVecEnv.__init__
+
+    def spy(self, *a, **kw):
+        seen.update(kw)
+        orig(self, *a, **kw)
+
+    tq.QuadVecEnv.__init__ = spy
+    try:
+        ev.run_episodes(cfg, model, None, True, 2, seed=11, course="default")
+    finally:
+        tq.QuadVecEnv.__init__ = orig
+    assert seen["config"].curriculum is False and seen["config"].course.gap_width == tq.CourseConfig().gap_width
