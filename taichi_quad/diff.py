@@ -85,6 +85,10 @@ class DiffSimulator:
 
     Use :meth:`forward` then :meth:`backward` (NumPy), or :meth:`rollout` (PyTorch autograd).
     ``ti.init`` must have been called; use ``fp64=True`` for gradient checks.
+
+    Contacts are the point contacts only: the forward simulator's leg-segment contacts against
+    terrain corners and its body-outline test (``ModelConfig.segment_contacts``,
+    ``body_outline``) are not differentiated (docs/differentiable.md).
     """
 
     def __init__(self, n_envs: int, n_substeps: int, config: Optional[ModelConfig] = None,

@@ -1,0 +1,62 @@
+"""Evaluate several training seeds' checkpoints on one course: per checkpoint the success and
+fall rates on ``--episodes`` rough + ``--episodes`` flat courses, then the mean and the 95 % t
+interval over the checkpoints (the seeds), as the sweep's summary does.
+
+    python experiments/evaluate_seeds.py A.pt B.pt C.pt --course challenging --episodes 500 \\
+        --out experiments/challenging/easy_drs_on_hard.json
+
+Test courses (seed base 2**20) by default; ``--seed-base 1049576`` (2**20 + 1000) gives the
+validation courses on which to choose checkpoints.
+"""
+import argparse
+import json
+from pathlib import Path
+
+from taichi_quad.rl.evaluate import EVAL_SEED_BASE, load_policy, run_episodes
+from taichi_quad.sweep import t_interval
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoints", nargs="+")
+    ap.add_argument("--course", default="", help="course preset (default: each checkpoint's own)")
+    ap.add_argument("--episodes", type=int, default=500)
+    ap.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE)
+    ap.add_argument("--label", default="")
+    ap.add_argument("--out", default="")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    args = ap.parse_args(argv)
+    for c in args.checkpoints:
+        if not Path(c).is_file():
+            ap.error(f"checkpoint {c} does not exist")
+    import taichi_quad as tq
+
+    tq.init(args.arch)
+    per = []
+    for c in args.checkpoints:
+        cfg, model, norm = load_policy(c)
+        row = dict(checkpoint=str(c), seed=cfg.seed, course=args.course or cfg.course_name)
+        for k, rough in enumerate((True, False)):
+            r = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k, course=args.course)
+            name = "rough" if rough else "flat"
+            row.update({f"{name}_success_rate": r["success_rate"], f"{name}_fall_rate": r["fall_rate"],
+                        f"{name}_mean_speed": r["mean_speed"], f"{name}_failures": r["failures"]})
+        per.append(row)
+        print(f"{c}: rough {100 * row['rough_success_rate']:.1f} % (falls {100 * row['rough_fall_rate']:.1f} %), "
+              f"flat {100 * row['flat_success_rate']:.1f} % (falls {100 * row['flat_fall_rate']:.1f} %)", flush=True)
+    agg = {}
+    for key in ("rough_success_rate", "rough_fall_rate", "flat_success_rate", "flat_fall_rate"):
+        m, h, n = t_interval([r[key] for r in per])
+        agg[key] = dict(mean=m, ci95_half=h, n=n)
+    out = dict(label=args.label, course=args.course or "each checkpoint's own", episodes=args.episodes,
+               seed_base=args.seed_base, checkpoints=per, summary=agg)
+    print("; ".join(f"{k} {100 * v['mean']:.1f}" + (f" +- {100 * v['ci95_half']:.1f}" if v["ci95_half"] is not None else "")
+                    + " %" for k, v in agg.items()))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=1))
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
