@@ -27,3 +27,8 @@ python analysis/anticipation.py policies/hard_drs.pt policies/hard_blind.pt --la
 python analysis/gait_table.py policies/hard_drs.pt policies/hard_blind.pt policies/drs.pt policies/static.pt \
     --course challenging --episodes 100 --out $O/gait_table.json | tee $O/gait_table.md
 python bench/contacts_cost.py --rounds 2 | tee bench/results/contacts_cost.md
+# the shipped default-course policies under the new contacts (their earlier figures predate them)
+for p in drs blind; do
+    python experiments/evaluate_seeds.py policies/$p.pt --episodes 500 --label "shipped $p.pt on the default course, new contacts" \
+        --out $O/shipped_${p}_default_course_new_contacts.json
+done
