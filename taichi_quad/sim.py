@@ -505,7 +505,7 @@ class Simulator:
         return F, touching
 
     @ti.func
-    def _forces(self, e, q, qd, tau, K, cs):
+    def _forces(self, e, q, qd, tau, K, cs, c_lo, c_hi):
         """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
         about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
         the contact anchors and flags of env e.  (The differentiable path sums the same terms
@@ -537,7 +537,7 @@ class Simulator:
                         feet[k] = 1
             if ti.static(P.segment_contacts):
                 for link in ti.static(range(2)):
-                    F, r0, r1, r2, touching = self._segment_contact(e, k, link, K, q, qd, hbound)
+                    F, r0, r1, r2, touching = self._segment_contact(e, k, link, K, q, qd, hbound, c_lo, c_hi)
                     if touching:
                         Qb += ti.Vector([F[0], F[1], dyn.cross(r0, F)])
                         Fext += F
@@ -563,7 +563,7 @@ class Simulator:
         return Qb, Qj, Fext, Text, feet, body
 
     @ti.func
-    def _segment_contact(self, e, k: ti.template(), link: ti.template(), K, q, qd, hbound):
+    def _segment_contact(self, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
         """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
         (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
         nearest corner within the radius and keeps it until it lets go."""
@@ -595,7 +595,7 @@ class Simulator:
                 best = P.segment_radius
                 mid_x = a[0] + 0.5 * L * u[0]
                 half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
-                for c in range(self.terrain.n_corners[e]):
+                for c in range(c_lo, c_hi):
                     w = self.terrain.corners[e, c]
                     if ti.abs(w[0] - mid_x) <= half_x:
                         s_c, off, cr = dyn.segment_corner(a, u, L, w)
@@ -623,6 +623,24 @@ class Simulator:
                 else:
                     self._seg_release(e, slot)
         return F, r0, r1, r2, touching
+
+    @ti.func
+    def _corner_window(self, e, x, n_ticks):
+        """[lo, hi): the indices of env e's corners (sorted by x) within the legs' reach of a
+        body at x, widened by how far the body can travel in ``n_ticks`` PD ticks at 100 m/s."""
+        P = self.consts
+        reach = ti.static(abs(P.hips[0][0]) + P.upper_length + P.lower_length + P.segment_radius + 0.5)
+        span = reach + 100.0 * P.pd_dt * n_ticks
+        n = self.terrain.n_corners[e]
+        lo = n
+        hi = 0
+        for c in range(n):
+            cx = self.terrain.corners[e, c][0]
+            if cx >= x - span and lo == n:
+                lo = c
+            if cx <= x + span:
+                hi = c + 1
+        return lo, ti.max(hi, lo)
 
     @ti.func
     def _seg_release(self, e, slot):
@@ -661,11 +679,11 @@ class Simulator:
         return hit
 
     @ti.func
-    def _substep(self, e, q, qd, tau, K, cs, A, B, D):
+    def _substep(self, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
         """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
         at q; the same quantities at the new q are returned for the next substep."""
         P = self.consts
-        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs)
+        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs, c_lo, c_hi)
         vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
         vel = dyn.limit_velocity(P, q, vel, B, Sinv, Dinv)
         q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
@@ -692,13 +710,17 @@ class Simulator:
                 feet_sum = ti.Vector.zero(float, N_LEGS)
                 body = 0
                 bad = 0
+                # the corners within the robot's reach for this call (it moves < 1 m per tick
+                # at any speed the runaway check allows per call of a few ticks: margin below)
+                c_lo, c_hi = self._corner_window(e, q[0], n_ticks)
                 for _t in range(n_ticks):
                     if bad == 0:
                         for j in ti.static(range(N_JOINTS)):
                             tau[j] = dyn.pd_torque(P, j, self.target[e, j], q, qd, P.kp[j], P.kd[j])
                             tau_abs[j] += ti.abs(tau[j])
                         for _s in range(P.substeps):
-                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(e, q, qd, tau, K, cs, A, B, D)
+                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(e, q, qd, tau, K, cs, A, B, D,
+                                                                                     c_lo, c_hi)
                             for j in ti.static(range(N_JOINTS)):
                                 a = (qd_new[3 + j] - qd[3 + j]) / P.dt
                                 qdd_sq[j] += a * a

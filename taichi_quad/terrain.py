@@ -223,9 +223,9 @@ def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
 
 
 def terrain_corners(h, x0, dx, boxes, n_boxes, gaps, n_gaps):
-    """Convex corners per row: the 4 corners of each live box, then the 2 top corners of each
-    live gap (its edges at the heightfield's height), packed first; shapes (n, 4 B + 2 G, 2)
-    and (n,) counts."""
+    """Convex corners per row: the 4 corners of each live box and the 2 top corners of each
+    live gap (its edges at the heightfield's height), packed first and sorted by x; shapes
+    (n, 4 B + 2 G, 2) and (n,) counts."""
     n, nb = boxes.shape[0], boxes.shape[1]
     ng = gaps.shape[1]
     out = np.zeros((n, 4 * nb + 2 * ng, 2))
@@ -246,7 +246,9 @@ def terrain_corners(h, x0, dx, boxes, n_boxes, gaps, n_gaps):
         out[:, sl, 0] = x
         out[:, sl, 1] = y
         live[:, sl] = np.arange(ng)[None, :] < np.asarray(n_gaps)[:, None]
-    order = np.argsort(~live, axis=1, kind="stable")  # live corners first
+    # live corners first, sorted by x (the simulator scans only those within the robot's reach)
+    key = np.where(live, out[:, :, 0], np.inf)
+    order = np.argsort(key, axis=1, kind="stable")
     out = np.take_along_axis(out, order[:, :, None], axis=1)
     return out, live.sum(1).astype(np.int32)
 
