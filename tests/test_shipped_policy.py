@@ -23,3 +23,20 @@ def test_shipped_policy_crosses_fresh_courses(rough):
     assert crossed >= 12, f"only {crossed} / 16 crossed ({fell} fell)"
     assert fell <= 3, f"{fell} / 16 fell"
 
+
+HARD = ROOT / "policies" / "hard_drs.pt"
+HARD_BLIND = ROOT / "policies" / "hard_blind.pt"
+
+
+def test_shipped_challenging_policies_separate_on_fresh_challenging_courses():
+    """The challenging course's shipped seeing policy crosses most fresh challenging courses and
+    clearly more than the shipped blind one (docs/challenging.md has the 500 + 500 figures)."""
+    for p in (HARD, HARD_BLIND):
+        assert p.is_file(), f"{p} is missing: the repo ships the challenging course's policies"
+    seeing = run_episodes(*load_policy(HARD), True, 24, FRESH_SEED + 7)
+    blind = run_episodes(*load_policy(HARD_BLIND), True, 24, FRESH_SEED + 7)
+    assert load_policy(HARD)[0].course_name == "challenging" and load_policy(HARD_BLIND)[0].blind
+    s, b = round(24 * seeing["success_rate"]), round(24 * blind["success_rate"])
+    # measured at commit time on these courses: seeing 19 / 24, blind 15 / 24
+    assert s >= 15, f"seeing: only {s} / 24 crossed"
+    assert s > b, f"seeing {s} / 24 vs blind {b} / 24: vision no longer pays"
