@@ -1,0 +1,64 @@
+"""experiments/readme_tables.py: the seeded tables in README.md and docs/ are generated from the
+sweeps' summaries, and stay in step with them."""
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "experiments" / "readme_tables.py")
+rt = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(rt)
+
+
+def _summary(sweep, rows):
+    def stat(xs):
+        import numpy as np
+
+        return dict(mean=float(np.mean(xs)), ci95=0.05, n=len(xs))
+
+    out = {}
+    for name, succ in rows.items():
+        trials = [dict(seed=i, eval_rough_success_rate=s, eval_flat_success_rate=s / 2) for i, s in enumerate(succ)]
+        out[name] = dict(label=f"label of {name}", seeds=list(range(len(succ))), failed=[], trials=trials,
+                         rough_success_rate=stat(succ), rough_fall_rate=stat([0.1] * len(succ)),
+                         flat_success_rate=stat([s / 2 for s in succ]), flat_fall_rate=stat([0.2] * len(succ)),
+                         rough_mean_speed=stat([3.0] * len(succ)))
+    return dict(machine="test box", commit="abc1234", date="2026-12-16 10:00:00", sweep=sweep,
+                interval="two-sided 95 % Student t over training seeds", rows=out)
+
+
+def test_block_is_rewritten_from_the_summaries(tmp_path):
+    for sweep, rows in (("a", {"x": [0.5, 0.7], "y": [0.1, 0.3]}), ("b", {"z": [0.9, 0.8, 0.7]})):
+        (tmp_path / sweep).mkdir()
+        (tmp_path / sweep / "summary.json").write_text(json.dumps(_summary(sweep, rows)))
+    text = 'intro\n<!-- sweep-table sweeps="a b" rows="z x" -->\nstale\n<!-- /sweep-table -->\nafter\n'
+    new = rt.update_text(text, tmp_path)
+    assert new.startswith("intro\n<!-- sweep-table") and new.endswith("<!-- /sweep-table -->\nafter\n")
+    assert "stale" not in new and "`y`" not in new  # only the rows asked for
+    body = new.splitlines()
+    zi, xi = [i for i, ln in enumerate(body) if "(`z`)" in ln or "(`x`)" in ln]
+    assert zi < xi  # in the marker's order
+    assert "| 80.0 ± 5.0 |" in body[zi] and "90.0 / 45.0, 80.0 / 40.0, 70.0 / 35.0" in body[zi]
+    assert "| 60.0 ± 5.0 |" in body[xi] and "`a` (commit abc1234" in new and "`b` (commit abc1234" in new
+    assert rt.update_text(new, tmp_path) == new  # idempotent
+
+
+def test_bad_markers_and_missing_sweeps_are_clear_errors(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "summary.json").write_text(json.dumps(_summary("a", {"x": [0.5]})))
+    with pytest.raises(FileNotFoundError, match="no summary for sweep 'nope'"):
+        rt.update_text('<!-- sweep-table sweeps="nope" -->\n<!-- /sweep-table -->', tmp_path)
+    with pytest.raises(KeyError, match="missing_row"):
+        rt.update_text('<!-- sweep-table sweeps="a" rows="missing_row" -->\n<!-- /sweep-table -->', tmp_path)
+    with pytest.raises(ValueError, match="unknown key"):
+        rt.update_text('<!-- sweep-table sweeps="a" colour="red" -->\n<!-- /sweep-table -->', tmp_path)
+
+
+def test_repository_tables_are_up_to_date():
+    r = subprocess.run([sys.executable, str(ROOT / "experiments" / "readme_tables.py"), "--check"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
