@@ -26,7 +26,8 @@ def _summary(sweep, rows):
         out[name] = dict(label=f"label of {name}", seeds=list(range(len(succ))), failed=[], trials=trials,
                          rough_success_rate=stat(succ), rough_fall_rate=stat([0.1] * len(succ)),
                          flat_success_rate=stat([s / 2 for s in succ]), flat_fall_rate=stat([0.2] * len(succ)),
-                         rough_mean_speed=stat([3.0] * len(succ)))
+                         rough_mean_speed=stat([3.0] * len(succ)), global_step=stat([2e6] * len(succ)),
+                         train_wall_s=stat([120.0] * len(succ)))
     return dict(machine="test box", commit="abc1234", date="2026-12-16 10:00:00", sweep=sweep,
                 interval="two-sided 95 % Student t over training seeds", rows=out)
 
@@ -42,6 +43,7 @@ def test_block_is_rewritten_from_the_summaries(tmp_path):
     body = new.splitlines()
     zi, xi = [i for i, ln in enumerate(body) if "(`z`)" in ln or "(`x`)" in ln]
     assert zi < xi  # in the marker's order
+    assert "| 2.0 M steps, 2.0 min |" in body[zi]
     assert "| 80.0 ± 5.0 |" in body[zi] and "90.0 / 45.0, 80.0 / 40.0, 70.0 / 35.0" in body[zi]
     assert "| 60.0 ± 5.0 |" in body[xi] and "`a` (commit abc1234" in new and "`b` (commit abc1234" in new
     assert rt.update_text(new, tmp_path) == new  # idempotent
