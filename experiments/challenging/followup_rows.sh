@@ -10,7 +10,7 @@ ck() { ls $S/$1/*name=$2,seed=$3_*/checkpoint_*/last.pt | tail -1; }
 python experiments/readme_tables.py
 python analysis/gait_table.py \
     "$(ck hard_8M hard_drs 0)" "$(ck hard_8M_smooth hard_drs_acc5 0)" "$(ck hard_8M_smooth hard_drs_substep 0)" \
-    "$(ck hard_8M_smooth hard_drs_torque3 0)" "$(ck hard_8M_rows hard_static_vx4 0)" \
+    "$(ck hard_8M_rows hard_static_vx4 0)" \
     "$(ck hard_8M_rows hard_static_vxvy4 0)" "$(ck hard_8M_rows hard_baseline 0)" \
-    --labels hard_drs hard_drs_acc5 hard_drs_substep hard_drs_torque3 hard_static_vx4 hard_static_vxvy4 hard_baseline \
+    --labels hard_drs hard_drs_acc5 hard_drs_substep hard_static_vx4 hard_static_vxvy4 hard_baseline \
     --course challenging --episodes 100 --out $O/gait_table_rows.json --md $O/gait_table_rows.md
