@@ -41,6 +41,8 @@ EXPERIMENTS = {
     "hard_baseline": ("baseline, challenging course", "--reward baseline --course challenging", None, None),
     "hard_blind_baseline": ("baseline, blind, challenging course", "--reward baseline --blind true --course challenging",
                             None, None),
+    "hard_drs_v6": ("DRS, challenging course, target 6 m/s", "--reward drs --course challenging --reward-kw v_target=6",
+                    None, None),
     # the paper's smoothness terms on the challenging course (docs/challenging.md, "Smoothness")
     "hard_drs_acc5": ("DRS, challenging, acceleration penalty x5 (acc_scale 0.01)",
                       "--reward drs --course challenging --reward-kw acc_scale=0.01", None, None),
