@@ -282,6 +282,15 @@ def link_force(P: ti.template(), k: ti.template(), link: ti.template(), K, qd):
 
 
 @ti.func
+def contact_wrench(F, r0, r1, r2):
+    """What a contact force F at a point with offsets r0 (from the body centre), r1 (from
+    the hip), r2 (from the knee) adds: (dQb (3), dText, dQa, dQk).  A body point uses dQb
+    and dText only.  Point and segment contacts of ``Simulator._forces`` both add through it."""
+    t0 = cross(r0, F)
+    return ti.Vector([F[0], F[1], t0]), t0, cross(r1, F), cross(r2, F)
+
+
+@ti.func
 def contact_law(P: ti.template(), p, v, d, n, a_prev, was, mu):
     """The penalty contact law at a point p (velocity v) at signed distance d < 0 with
     outward normal n: a normal spring-damper (force >= 0) and a tangential stick spring

@@ -479,10 +479,16 @@ class Simulator:
     # The step kernel: contact bookkeeping around the stages of taichi_quad.dynamics
     # ==================================================================
     @ti.func
+    def _release(self, flag: ti.template(), force: ti.template(), e, c):
+        """Slot c of env e lets go: its flag and its stored force are cleared (point contacts:
+        ``in_contact`` / ``contact_force``; segment contacts: ``seg_in`` / ``seg_force``)."""
+        if flag[e, c]:
+            flag[e, c] = 0
+            force[e, c] = ti.Vector([0.0, 0.0])
+
+    @ti.func
     def _no_contact(self, e, c):
-        if self.in_contact[e, c]:
-            self.in_contact[e, c] = 0
-            self.contact_force[e, c] = ti.Vector([0.0, 0.0])
+        self._release(self.in_contact, self.contact_force, e, c)
 
     @ti.func
     def _contact(self, e, c, p, v, mu, hbound):
@@ -528,22 +534,24 @@ class Simulator:
                 r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self.leg_pts[j], K, q, qd)
                 F, touching = self._contact(e, k * P.n_leg_points + j, p, v, P.friction, hbound)
                 if touching:
-                    Qb += ti.Vector([F[0], F[1], dyn.cross(r0, F)])
+                    dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
+                    Qb += dQb
                     Fext += F
-                    Text += dyn.cross(r0, F)
-                    Qa += dyn.cross(r1, F)
-                    Qk += dyn.cross(r2, F)
+                    Text += dT
+                    Qa += dQa
+                    Qk += dQk
                     if self.leg_pts_lower[j]:
                         feet[k] = 1
             if ti.static(P.segment_contacts):
                 for link in ti.static(range(2)):
                     F, r0, r1, r2, touching = self._segment_contact(e, k, link, K, q, qd, hbound, c_lo, c_hi)
                     if touching:
-                        Qb += ti.Vector([F[0], F[1], dyn.cross(r0, F)])
+                        dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
+                        Qb += dQb
                         Fext += F
-                        Text += dyn.cross(r0, F)
-                        Qa += dyn.cross(r1, F)
-                        Qk += dyn.cross(r2, F)
+                        Text += dT
+                        Qa += dQa
+                        Qk += dQk
                         if link == 1:
                             feet[k] = 1
             Qj[2 * k] = Qa
@@ -553,9 +561,10 @@ class Simulator:
             r0, p, v = dyn.body_contact_point(self.body_pts[j], cs, q, qd)
             F, touching = self._contact(e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
             if touching:
-                Qb += ti.Vector([F[0], F[1], dyn.cross(r0, F)])
+                dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
+                Qb += dQb
                 Fext += F
-                Text += dyn.cross(r0, F)
+                Text += dT
                 body = 1
         if ti.static(P.body_outline):
             if body == 0 and self._outline_touches(e, q, cs, hbound):
@@ -644,9 +653,7 @@ class Simulator:
 
     @ti.func
     def _seg_release(self, e, slot):
-        if self.seg_in[e, slot]:
-            self.seg_in[e, slot] = 0
-            self.seg_force[e, slot] = ti.Vector([0.0, 0.0])
+        self._release(self.seg_in, self.seg_force, e, slot)
 
     @ti.func
     def _outline_touches(self, e, q, cs, hbound):
