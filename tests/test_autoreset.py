@@ -100,9 +100,11 @@ def test_disabled_needs_masked_resets():
     assert info["episode_return"][0] == pytest.approx(info["episode"]["r"][0])  # the env's and the wrapper's
     with pytest.raises(RuntimeError, match="reset_mask"):
         vec.step(_actions(rng))
+    assert env.needs_reset.tolist() == [True, False, False, False]
     before = obs.copy()
     mask = np.array([True, False, False, False])
     obs, info = vec.reset(options=dict(reset_mask=mask))
+    assert not env.needs_reset.any()
     assert _at_start(env, env._obs, 0) and info["_x"].tolist() == mask.tolist()
     assert np.array_equal(obs[1:], before[1:]) and env.state()["episode_step"].tolist() == [0, 1, 1, 1]
     for _ in range(2):

@@ -100,7 +100,7 @@ def collect(policy, episodes: int = 200, seed: int = 2**20 + 5000, rough: bool =
 def _step_alive(env, a, alive):
     """Step with the ended envs reset in place first (DISABLED autoreset refuses to step them);
     their records are masked by ``alive`` afterwards."""
-    env.reset(options={"reset_mask": ~alive & env._pending})
+    env.reset(options={"reset_mask": ~alive & env.needs_reset})
     return env.step(a)
 
 

@@ -241,6 +241,13 @@ class QuadVecEnv(VectorEnv):
             return np.ones(self.num_envs)
         return self._level / (self.config.curriculum_levels - 1)
 
+    @property
+    def needs_reset(self) -> np.ndarray:
+        """(num_envs,) bool, a copy: the envs whose episode ended and that wait for a reset
+        (DISABLED: ``reset(options={"reset_mask": ...})`` must come before they step again;
+        NEXT_STEP: the next ``step`` resets them).  All False in SAME_STEP mode."""
+        return self._pending.copy()
+
     def _reset_idx(self, ids):
         if len(ids) == 0:
             return
