@@ -40,3 +40,22 @@ def test_shipped_challenging_policies_separate_on_fresh_challenging_courses():
     # measured at commit time on these courses: seeing 19 / 24, blind 15 / 24
     assert s >= 15, f"seeing: only {s} / 24 crossed"
     assert s > b, f"seeing {s} / 24 vs blind {b} / 24: vision no longer pays"
+
+
+HARD_BASELINE = ROOT / "policies" / "hard_baseline.pt"
+
+
+def test_shipped_baseline_crosses_challenging_courses_and_needs_its_eyes():
+    """The best challenging-course policy (the baseline reward, docs/challenging.md) crosses
+    nearly every fresh challenging course, and fails them with its LiDAR zeroed."""
+    import dataclasses
+
+    assert HARD_BASELINE.is_file(), f"{HARD_BASELINE} is missing"
+    cfg, model, norm = load_policy(HARD_BASELINE)
+    assert cfg.course_name == "challenging" and cfg.reward == "baseline" and not cfg.blind
+    seeing = run_episodes(cfg, model, norm, True, 24, FRESH_SEED + 7)
+    blinded = run_episodes(dataclasses.replace(cfg, blind=True), model, norm, True, 24, FRESH_SEED + 7)
+    s, b = round(24 * seeing["success_rate"]), round(24 * blinded["success_rate"])
+    # measured at commit time on these courses: 24 / 24 as trained, 0 / 24 blinded
+    assert s >= 20, f"only {s} / 24 crossed"
+    assert b <= 8, f"with its LiDAR zeroed it still crossed {b} / 24: it no longer uses what it sees"
