@@ -20,6 +20,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from taichi_quad.sweep import pct as _pct
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "experiments" / "sweeps"
 BLOCK = re.compile(r"(<!-- sweep-table (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /sweep-table -->)", re.S)
@@ -51,12 +53,6 @@ def load(sweeps, root=SWEEPS) -> dict:
         for name, r in summary["rows"].items():
             rows[name] = (r, summary)
     return rows
-
-
-def _pct(d) -> str:
-    if d["mean"] is None:
-        return "-"
-    return f"{100 * d['mean']:.1f}" + ("" if d["ci95"] is None else f" ± {100 * d['ci95']:.1f}")
 
 
 def render(sweeps, names=None, root=SWEEPS) -> str:

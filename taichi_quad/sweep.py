@@ -241,12 +241,14 @@ def summarise(grid, sweep_name: str) -> dict:
                 rows=rows)
 
 
-def markdown(summary: dict) -> str:
-    def pct(d):
-        if d["mean"] is None:
-            return "-"
-        return f"{100 * d['mean']:.1f}" + ("" if d["ci95"] is None else f" ± {100 * d['ci95']:.1f}")
+def pct(d) -> str:
+    """A summary statistic ``{mean, ci95}`` of a rate as "mean ± half-width" in percent ("-" if none)."""
+    if d["mean"] is None:
+        return "-"
+    return f"{100 * d['mean']:.1f}" + ("" if d["ci95"] is None else f" ± {100 * d['ci95']:.1f}")
 
+
+def markdown(summary: dict) -> str:
     lines = [f"Sweep `{summary['sweep']}`: mean over seeds ± half-width of the {summary['interval']} interval; "
              f"machine {summary['machine']}, commit {summary['commit']}.", "",
              "| experiment | seeds | rough success % | rough falls % | flat success % | flat falls % | speed m/s | "
