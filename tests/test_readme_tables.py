@@ -49,6 +49,20 @@ def test_block_is_rewritten_from_the_summaries(tmp_path):
     assert rt.update_text(new, tmp_path) == new  # idempotent
 
 
+def test_paper_columns_come_from_the_registry(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "summary.json").write_text(json.dumps(_summary("a", {"exp5_drs": [0.9, 0.8], "baseline": [0.5]})))
+    new = rt.update_text('<!-- sweep-table sweeps="a" rows="exp5_drs baseline" paper="yes" -->\n<!-- /sweep-table -->',
+                         tmp_path)
+    head, rule, drs, base = new.splitlines()[1:5]
+    assert "paper rough success / falls % | paper flat success / falls %" in head
+    assert head.count("|") == rule.count("|") == drs.count("|") == base.count("|")
+    assert "| 91 / 7 | 92 / 5 |" in drs  # the paper's Table 1, exp. 5
+    assert "| 0 / 0 | - |" in base  # the paper gives no flat figure for its baseline
+    plain = rt.update_text('<!-- sweep-table sweeps="a" rows="exp5_drs" -->\n<!-- /sweep-table -->', tmp_path)
+    assert "paper" not in plain and "91 / 7" not in plain
+
+
 def test_bad_markers_and_missing_sweeps_are_clear_errors(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "a" / "summary.json").write_text(json.dumps(_summary("a", {"x": [0.5]})))
@@ -58,6 +72,8 @@ def test_bad_markers_and_missing_sweeps_are_clear_errors(tmp_path):
         rt.update_text('<!-- sweep-table sweeps="a" rows="missing_row" -->\n<!-- /sweep-table -->', tmp_path)
     with pytest.raises(ValueError, match="unknown key"):
         rt.update_text('<!-- sweep-table sweeps="a" colour="red" -->\n<!-- /sweep-table -->', tmp_path)
+    with pytest.raises(ValueError, match='paper="yes" or paper="no"'):
+        rt.update_text('<!-- sweep-table sweeps="a" paper="maybe" -->\n<!-- /sweep-table -->', tmp_path)
 
 
 def test_repository_tables_are_up_to_date():
