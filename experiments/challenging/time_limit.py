@@ -1,22 +1,17 @@
 """The shipped challenging-course policies under a longer time limit, at evaluation only
-(trained with 30 s = 750 steps): how many of the time-outs are slow crossings.
+(trained with 30 s = 750 steps): how many of the time-outs are slow crossings
+(``conditions.py`` with steps=750 and steps=1125, i.e. 30 s and 45 s).
 
     python experiments/challenging/time_limit.py     # writes experiments/challenging/time_limit.json
 
 200 rough + 200 flat validation courses (seed base 2**20 + 1000) per policy and limit.
 """
-import dataclasses, json, sys
-import taichi_quad as tq
-from taichi_quad.rl.evaluate import load_policy, run_episodes
-tq.init("cpu")
-out = {}
-for pol in ("policies/hard_drs.pt", "policies/hard_blind.pt"):
-    cfg, model, norm = load_policy(pol)
-    for steps in (750, 1125):
-        c = dataclasses.replace(cfg, env_kw=(cfg.env_kw + "," if cfg.env_kw else "") + f"max_episode_steps={steps}")
-        for k, rough in enumerate((True, False)):
-            r = run_episodes(c, model, norm, rough, 200, 2**20 + 1000 + k)
-            key = f"{pol} steps={steps} {'rough' if rough else 'flat'}"
-            out[key] = r
-            print(key, r["success_rate"], r["fall_rate"], r["failures"], flush=True)
-json.dump(out, open("experiments/challenging/time_limit.json", "w"), indent=1)
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conditions import main  # noqa: E402
+
+if __name__ == "__main__":
+    main(["policies/hard_drs.pt", "policies/hard_blind.pt", "--condition", "steps=750", "--condition", "steps=1125",
+          "--out", "experiments/challenging/time_limit.json", *sys.argv[1:]])
