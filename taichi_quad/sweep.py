@@ -17,6 +17,7 @@ speed, env steps and wall clock per trial.
 """
 import json
 import math
+import re
 import os
 import shutil
 import sys
@@ -203,6 +204,23 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
     return summary
 
 
+def read_sweep(sweep_name: str, storage, write: bool = True) -> dict:
+    """The summary of sweep ``sweep_name`` as it stands (finished, failed and unfinished trials),
+    read from its folder under ``storage`` without starting Ray or training anything; safe while
+    the sweep runs.  With ``write``, also ``summary.{json,md}`` (marked partial if so)."""
+    from ray import tune
+
+    path = Path(storage).resolve() / sweep_name
+    if not tune.Tuner.can_restore(str(path)):
+        raise ValueError(f"{path}: no sweep there (run experiments/sweep.py --name {sweep_name} first)")
+    grid = tune.Tuner.restore(str(path), trainable=tune.with_resources(trial, {"cpu": 1})).get_results()
+    summary = summarise(grid, sweep_name)
+    if write:
+        (path / "summary.json").write_text(json.dumps(summary, indent=1))
+        (path / "summary.md").write_text(markdown(summary))
+    return summary
+
+
 def _runtime_env() -> dict:
     """Workers import taichi_quad from this checkout (an editable install already does)."""
     root = str(Path(__file__).resolve().parents[1])
@@ -210,25 +228,43 @@ def _runtime_env() -> dict:
     return {"env_vars": {"PYTHONPATH": root + (os.pathsep + pp if pp else "")}}
 
 
+def _trial_key(r):
+    """(experiment, seed) of a Tune result; a trial that has not started yet has no config, so
+    read them from its folder's name (Tune writes "..._name=<experiment>,seed=<seed>_<date>")."""
+    if r.config:
+        return r.config["name"], int(r.config["seed"])
+    m = re.search(r"name=([A-Za-z0-9_]+),seed=(-?[0-9]+)", Path(str(r.path)).name)
+    if m is None:
+        raise ValueError(f"cannot tell the experiment and seed of trial folder {r.path}")
+    return m.group(1), int(m.group(2))
+
+
 def summarise(grid, sweep_name: str) -> dict:
-    """Per experiment: seeds done and failed, mean and 95 % t interval of the evaluation."""
+    """Per experiment: seeds done, failed (an error after its retries) and unfinished (running,
+    pending, or stopped with the driver), mean and 95 % t interval of the finished seeds'
+    evaluation.  ``complete`` says whether every trial has finished or failed."""
     from .provenance import provenance
 
     per = {}
     for r in grid:
-        c = r.config
-        row = per.setdefault(c["name"], dict(seeds=[], failed=[], trials=[]))
+        name, seed = _trial_key(r)
+        row = per.setdefault(name, dict(seeds=[], failed=[], unfinished=[], trials=[]))
         m = r.metrics or {}
-        if r.error is not None or not m.get("done_training"):
-            err = [ln for ln in str(r.error).strip().splitlines() if ln.strip()] if r.error else ["unfinished"]
-            row["failed"].append(dict(seed=c["seed"], error=err[-1].strip()))
+        if r.error is not None:
+            err = [ln for ln in str(r.error).strip().splitlines() if ln.strip()] or ["error"]
+            row["failed"].append(dict(seed=seed, error=err[-1].strip()))
             continue
-        row["seeds"].append(c["seed"])
+        if not m.get("done_training"):
+            row["unfinished"].append(dict(seed=seed, iteration=m.get("iteration"), global_step=m.get("global_step")))
+            continue
+        row["seeds"].append(seed)
         row["trials"].append({k: m.get(k) for k in m if k.startswith("eval_") or k in (
-            "global_step", "train_wall_s", "iteration")} | dict(seed=c["seed"]))
+            "global_step", "train_wall_s", "iteration")} | dict(seed=seed))
     rows = {}
-    for name, row in per.items():
-        out = dict(label=EXPERIMENTS[name][0], seeds=sorted(row["seeds"]), failed=row["failed"], trials=row["trials"])
+    order = list(EXPERIMENTS)
+    for name, row in sorted(per.items(), key=lambda kv: order.index(kv[0])):  # the registry's order
+        out = dict(label=EXPERIMENTS[name][0], seeds=sorted(row["seeds"]), failed=row["failed"],
+                   unfinished=sorted(row["unfinished"], key=lambda u: u["seed"]), trials=row["trials"])
         for terrain in ("rough", "flat"):
             for k in EVAL_KEYS:
                 m, h, n = t_interval([t[f"eval_{terrain}_{k}"] for t in row["trials"]])
@@ -237,8 +273,15 @@ def summarise(grid, sweep_name: str) -> dict:
             m, h, n = t_interval([t[k] for t in row["trials"]])
             out[k] = dict(mean=m, ci95=h, n=n)
         rows[name] = out
+    complete = not any(r["unfinished"] for r in rows.values())
     return dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
-                rows=rows)
+                complete=complete, rows=rows)
+
+
+def status_note(r: dict) -> str:
+    """" (1 failed, 2 unfinished)" for a summary row, "" when every trial finished."""
+    parts = [f"{len(r[k])} {k}" for k in ("failed", "unfinished") if r.get(k)]
+    return f" ({', '.join(parts)})" if parts else ""
 
 
 def pct(d) -> str:
@@ -249,8 +292,10 @@ def pct(d) -> str:
 
 
 def markdown(summary: dict) -> str:
+    partial = "" if summary.get("complete", True) else (
+        " **Partial: some trials have not finished; their seeds are left out of the means.**")
     lines = [f"Sweep `{summary['sweep']}`: mean over seeds ± half-width of the {summary['interval']} interval; "
-             f"machine {summary['machine']}, commit {summary['commit']}.", "",
+             f"machine {summary['machine']}, commit {summary['commit']}.{partial}", "",
              "| experiment | seeds | rough success % | rough falls % | flat success % | flat falls % | speed m/s | "
              "env steps | wall clock per trial |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, r in summary["rows"].items():
@@ -259,8 +304,7 @@ def markdown(summary: dict) -> str:
         gs, wall = r["global_step"]["mean"], r["train_wall_s"]["mean"]
         steps = "-" if gs is None else f"{gs / 1e6:.2f} M"
         minutes = "-" if wall is None else f"{wall / 60:.1f} min"
-        fails = f" ({len(r['failed'])} failed)" if r["failed"] else ""
-        lines.append(f"| {r['label']} (`{name}`) | {len(r['seeds'])}{fails} | {pct(r['rough_success_rate'])} | "
+        lines.append(f"| {r['label']} (`{name}`) | {len(r['seeds'])}{status_note(r)} | {pct(r['rough_success_rate'])} | "
                      f"{pct(r['rough_fall_rate'])} | {pct(r['flat_success_rate'])} | {pct(r['flat_fall_rate'])} | "
                      f"{speed} | {steps} | {minutes} |")
     return "\n".join(lines) + "\n"
@@ -284,10 +328,25 @@ def main(argv=None):
     ap.add_argument("--course", default="", help="train and evaluate every trial on this course preset "
                                                  "(default, challenging) instead of its experiment's own")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--summarise", action="store_true",
+                    help="train nothing: write the summary of sweep --name as it stands (e.g. while it runs, or after "
+                         "it was stopped), its unfinished trials named")
     args = ap.parse_args(argv)
     if args.list:
         for n, (label, fl, *_r) in EXPERIMENTS.items():
             print(f"{n:24s} {label}: {fl}")
+        return 0
+    if args.summarise:
+        try:
+            s = read_sweep(args.name, args.storage)
+        except ValueError as exc:
+            ap.error(str(exc))
+        print(markdown(s))
+        for name, r in s["rows"].items():
+            for u in r["unfinished"]:
+                at = "not started" if u["iteration"] is None else f"iteration {u['iteration']}, {u['global_step']} steps"
+                print(f"unfinished: {name} seed {u['seed']} ({at})")
+        print(f"wrote {Path(args.storage) / args.name / 'summary.md'}", file=sys.stderr)
         return 0
     names = args.names or ["baseline", "exp1_static_vxvy2", "exp2_static_vxvy5", "exp3_static_vxvy4", "exp4_static_vx4",
                            "exp5_drs", "blind_drs"]

@@ -8,7 +8,7 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from taichi_quad.sweep import markdown, run_sweep, t_interval  # noqa: E402
+from taichi_quad.sweep import markdown, read_sweep, run_sweep, summarise, t_interval  # noqa: E402
 
 TINY = ["--envs", "8", "--rollout-steps", "8", "--hidden", "32", "32", "--checkpoint-every", "1"]
 
@@ -49,6 +49,37 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     s2 = run_sweep(**kw)
     assert s2["rows"]["exp5_drs"]["trials"] == good["trials"]
     assert len(_attempts(path, "exp5_drs")[0]) == 1 and len(_attempts(path, "exp4_static_vx4")[0]) == 2
+    # --summarise: the same summary read from the folder, without training
+    s3 = read_sweep("tiny", tmp_path, write=False)
+    assert s3["complete"] and s3["rows"]["exp5_drs"]["trials"] == good["trials"]
+    assert len(s3["rows"]["exp4_static_vx4"]["failed"]) == 1 and not s3["rows"]["exp4_static_vx4"]["unfinished"]
+    with pytest.raises(ValueError, match="no sweep there"):
+        read_sweep("no_such_sweep", tmp_path)
+
+
+def test_summary_of_a_sweep_in_progress():
+    from types import SimpleNamespace as R
+
+    done = dict(done_training=1, iteration=9, global_step=900, train_wall_s=60.0, eval_rough_success_rate=0.9,
+                eval_flat_success_rate=0.8, eval_rough_fall_rate=0.1, eval_flat_fall_rate=0.0,
+                eval_rough_mean_speed=3.0, eval_flat_mean_speed=3.1)
+    grid = [R(config=dict(name="exp5_drs", seed=0), metrics=done, error=None, path="/x/t0"),
+            R(config=dict(name="exp5_drs", seed=1), metrics=dict(iteration=4, global_step=400), error=None,
+              path="/x/t1"),  # running
+            R(config=None, metrics=None, error=None,
+              path="/x/trial_f633a_00002_2_name=exp5_drs,seed=2_2026-12-16_14-21-19"),  # pending: no config yet
+            R(config=dict(name="baseline", seed=0), metrics={}, error=RuntimeError("boom\nlast line"), path="/x/t3")]
+    s = summarise(grid, "live")
+    assert not s["complete"] and list(s["rows"]) == ["baseline", "exp5_drs"]  # the registry's order
+    drs = s["rows"]["exp5_drs"]
+    assert drs["seeds"] == [0] and drs["rough_success_rate"]["mean"] == 0.9 and drs["rough_success_rate"]["n"] == 1
+    assert drs["unfinished"] == [dict(seed=1, iteration=4, global_step=400),
+                                 dict(seed=2, iteration=None, global_step=None)]
+    assert s["rows"]["baseline"]["failed"] == [dict(seed=0, error="last line")]
+    md = markdown(s)
+    assert "Partial" in md and "| 1 (2 unfinished) |" in md and "| 0 (1 failed) |" in md
+    with pytest.raises(ValueError, match="cannot tell"):
+        summarise([R(config=None, metrics=None, error=None, path="/x/odd")], "live")
 
 
 def test_t_interval_and_table_rows():
