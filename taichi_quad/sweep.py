@@ -274,8 +274,22 @@ def summarise(grid, sweep_name: str) -> dict:
             out[k] = dict(mean=m, ci95=h, n=n)
         rows[name] = out
     complete = not any(r["unfinished"] for r in rows.values())
-    return dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
-                complete=complete, rows=rows)
+    out = dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
+               complete=complete, rows=rows)
+    # the code the trials ran (each trial's config.json), which a summary read later may not share
+    commits = sorted({c for c in (_trial_commit(r) for r in grid) if c})
+    if commits:
+        out["summarised_at"] = out["commit"]
+        out["commit"] = ", ".join(commits)
+    return out
+
+
+def _trial_commit(r):
+    """The short commit a finished trial trained at (from its ``config.json``), or None."""
+    try:
+        return json.loads((Path(str(r.path)) / "config.json").read_text())["git_commit"][:7]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def status_note(r: dict) -> str:

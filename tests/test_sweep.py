@@ -42,7 +42,9 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     assert [r["iteration"] for r in rows] == [1, 2, 3]
     assert json.loads((trial_good / "eval.json").read_text())["rough"]["episodes"] == 2
     summary = json.loads((path / "summary.json").read_text())
-    assert summary["rows"]["exp5_drs"]["seeds"] == [0] and "commit" in summary
+    assert summary["rows"]["exp5_drs"]["seeds"] == [0]
+    # the commit the trials trained at, from their config.json
+    assert summary["commit"] == json.loads((trial_good / "config.json").read_text())["git_commit"][:7]
     md = (path / "summary.md").read_text()
     assert "`exp5_drs`" in md and "1 failed" in md
     # the same command again: restored, nothing rerun
