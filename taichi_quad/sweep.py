@@ -17,8 +17,8 @@ speed, env steps and wall clock per trial.
 """
 import json
 import math
-import re
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -199,9 +199,14 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
                 failure_config=tune.FailureConfig(max_failures=max_failures)))
     grid = tuner.fit()
     summary = summarise(grid, sweep_name)
+    _write_summary(path, summary)
+    return summary
+
+
+def _write_summary(path: Path, summary: dict) -> None:
+    """``summary.json`` and ``summary.md`` of a sweep, beside its trial folders."""
     (path / "summary.json").write_text(json.dumps(summary, indent=1))
     (path / "summary.md").write_text(markdown(summary))
-    return summary
 
 
 def read_sweep(sweep_name: str, storage, write: bool = True) -> dict:
@@ -216,8 +221,7 @@ def read_sweep(sweep_name: str, storage, write: bool = True) -> dict:
     grid = tune.Tuner.restore(str(path), trainable=tune.with_resources(trial, {"cpu": 1})).get_results()
     summary = summarise(grid, sweep_name)
     if write:
-        (path / "summary.json").write_text(json.dumps(summary, indent=1))
-        (path / "summary.md").write_text(markdown(summary))
+        _write_summary(path, summary)
     return summary
 
 
