@@ -86,13 +86,19 @@ def meets(row: dict, goal) -> bool:
     return all(row[f"{t}_success_rate"] >= lo and row[f"{t}_fall_rate"] <= hi for t in ("rough", "flat"))
 
 
+_ENVS = {}  # (rough, episodes, env config) -> env: built once (a new env compiles its kernels, ~15 s)
+
+
 def evaluate(path: Path, episodes: int) -> dict:
-    from taichi_quad.rl.evaluate import load_policy, run_episodes
+    from taichi_quad.rl.evaluate import eval_env_config, load_policy, make_eval_env, run_episodes
 
     cfg, model, norm = load_policy(path)
     row = {}
     for k, (name, rough) in enumerate((("rough", True), ("flat", False))):
-        r = run_episodes(cfg, model, norm, rough, episodes, VALIDATION + k)
+        key = (rough, episodes, repr(eval_env_config(cfg, rough)))
+        if key not in _ENVS:
+            _ENVS[key] = make_eval_env(cfg, rough, episodes)
+        r = run_episodes(cfg, model, norm, rough, episodes, VALIDATION + k, env=_ENVS[key])
         row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
     return row
 
@@ -116,6 +122,9 @@ def summarise(per_seed: dict, at_minutes) -> dict:
 def markdown(res: dict) -> str:
     lines = [f"Time to success, `python bench/time_to_success.py {res['argv']}`; machine {res['machine']}, commit "
              f"{res['commit']}; {res['episodes']} + {res['episodes']} validation courses per threshold.", "",
+             *([f"Trained at commit(s) {', '.join(sorted(trained))}; evaluated at {res['commit']}.", ""]
+               if (trained := {str(s.get('trained_at_commit'))[:7] for s in res['seeds'].values()}) != {res['commit'][:7]}
+               else []),
              "| seed | at | checkpoint (wall clock, env steps) | rough success / falls | flat success / falls | goal | met |",
              "|---:|---:|---|---|---|---|---|"]
     for seed, s in res["seeds"].items():
@@ -180,6 +189,8 @@ def main(argv=None):
     ap.add_argument("--work", default="runs/time_to_success", help="where the training runs go")
     ap.add_argument("--out", default="bench/results/time_to_success", help="output stem (.json, .md, .png)")
     ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--evaluate-only", action="store_true",
+                    help="no training: evaluate the runs already in --work (seed<S> folders of an earlier call)")
     args = ap.parse_args(argv)
     if args.minutes <= 0 or any(m <= 0 for m in args.at) or args.episodes < 1 or args.curve_episodes < 1:
         ap.error("--minutes, --at, --episodes and --curve-episodes must be positive")
@@ -189,7 +200,13 @@ def main(argv=None):
     work = ROOT / args.work if not os.path.isabs(args.work) else Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     log = (lambda s: print(f"[{time.strftime('%H:%M:%S')}] {s}", flush=True))
-    runs = {s: train(s, args.minutes, work, ppo, log) for s in args.seeds}  # all training first, nothing beside it
+    if args.evaluate_only:
+        runs = {s: work / f"seed{s}" for s in args.seeds}
+        missing = [str(r) for r in runs.values() if not (r / "metrics.jsonl").is_file()]
+        if missing:
+            ap.error(f"--evaluate-only: no training run in {', '.join(missing)}")
+    else:
+        runs = {s: train(s, args.minutes, work, ppo, log) for s in args.seeds}  # all training first, nothing beside it
 
     import taichi_quad as tq
     from taichi_quad.provenance import provenance
@@ -221,7 +238,11 @@ def main(argv=None):
             log(f"seed {seed}: at {mins:g} min, iter {it} ({wall:.0f} s, {steps / 1e6:.2f} M steps): rough "
                 f"{100 * r['rough_success_rate']:.1f} % / falls {100 * r['rough_fall_rate']:.1f} %, flat "
                 f"{100 * r['flat_success_rate']:.1f} % / {100 * r['flat_fall_rate']:.1f} %; goal met: {r['met']}")
-        per[str(seed)] = dict(curve=curve, at=at)
+        try:
+            trained = json.loads((run / "config.json").read_text()).get("git_commit")
+        except (OSError, ValueError):
+            trained = None
+        per[str(seed)] = dict(curve=curve, at=at, trained_at_commit=trained)
     argv_s = shlex.join(sys.argv[1:] if argv is None else argv)
     res = dict(provenance(), argv=argv_s, minutes=args.minutes, at_minutes=args.at, episodes=args.episodes,
                curve_episodes=args.curve_episodes, validation_seed_base=VALIDATION, ppo_flags=ppo,

@@ -1,5 +1,6 @@
 """PPO pieces: GAE worked example, KL adaptation, value clamp, a tiny env PPO must solve,
 checkpoints (exact resume, bad files), and subprocess runs of rl/ppo.py and rl/evaluate.py."""
+import copy
 import json
 import os
 import signal
@@ -100,6 +101,65 @@ def test_ppo_solves_a_tiny_env_quickly(tmp_path):
     assert mse < 0.02, mse
     lines = (tmp_path / "tiny" / "metrics.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["episode_return"] > -0.05
+
+
+class Countdown(gym.Env):
+    """obs = [steps left, a random number]; episodes of 1-4 steps end by termination (odd
+    lengths) or truncation (even), so a rollout has both kinds of boundaries."""
+
+    observation_space = gym.spaces.Box(-10, 10, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.left = int(self.np_random.integers(1, 5))
+        self.odd = self.left % 2 == 1
+        return self._obs(), {}
+
+    def _obs(self):
+        return np.array([self.left, self.np_random.normal()], np.float32)
+
+    def step(self, a):
+        self.left -= 1
+        end = self.left == 0
+        return self._obs(), float(a[0]), end and self.odd, end and not self.odd, {}
+
+
+gym.register("Countdown-v0", entry_point=Countdown)
+
+
+def test_collect_next_values_are_values_of_the_true_next_states(tmp_path):
+    """The rollout reuses step t + 1's value as V of the state after step t; where an episode
+    ended it must be V(final_obs) instead.  Checked against V recomputed from what the env
+    returned at each step."""
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=6, rollout_steps=10, total_steps=60, progress=False,
+                        out_dir=str(tmp_path), run_name="cd", hidden=(16, 16), obs_norm=True)
+    tr = ppo.Trainer(cfg)
+    tr.norm.update(np.random.default_rng(0).normal(size=(50, 2)))  # a non-trivial normaliser
+    seen = []
+    step = tr.env.step
+
+    def recording_step(a):
+        out = step(a)
+        seen.append(out)
+        return out
+
+    tr.env.step = recording_step
+    norm = copy.deepcopy(tr.norm)  # collect() updates the normaliser after the rollout
+    buf, _ = tr.collect()
+    ends = 0
+    with torch.no_grad():
+        for t, (nobs, _r, term, trunc, info) in enumerate(seen):
+            nxt = nobs.copy()
+            done = term | trunc
+            ends += int(done.sum())
+            if done.any():
+                nxt[info["_final_obs"]] = np.stack(info["final_obs"][info["_final_obs"]])
+            expected = tr.model.value(torch.as_tensor(norm(nxt)))
+            assert torch.allclose(buf["next_val"][t], expected, atol=1e-6), t
+            if t + 1 < len(seen):  # and the value stored for step t + 1 is V of the obs it saw
+                assert torch.allclose(buf["val"][t + 1], tr.model.value(torch.as_tensor(norm(nobs))), atol=1e-6)
+    assert ends > 5 and bool(buf["term"].any()) and bool(buf["trunc"].any())
 
 
 def _quad_cfg(tmp_path, name, total, **kw):

@@ -57,18 +57,37 @@ def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
     return "course"
 
 
-def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = ""):
-    """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``: the
-    config's course preset (or ``course``), at full difficulty (never the curriculum's levels)."""
+def eval_env_config(cfg, rough: bool, course: str = ""):
+    """The EnvConfig :func:`run_episodes` evaluates ``cfg``'s policy in: its course preset (or
+    ``course``), rough or flat, at full difficulty (never the curriculum's levels)."""
     import dataclasses
 
-    import taichi_quad as tq
+    from ..envs.config import with_overrides
 
     if course:
         cfg = dataclasses.replace(cfg, course=course)
-    kw = env_kwargs(cfg)
-    kw["config"] = kw["config"].replace(curriculum=False)
-    env = tq.QuadVecEnv(num_envs=episodes, rough=rough, autoreset_mode="same_step", **kw)
+    return with_overrides(env_kwargs(cfg)["config"].replace(curriculum=False), rough=rough)
+
+
+def make_eval_env(cfg, rough: bool, episodes: int, course: str = ""):
+    """An env for :func:`run_episodes` (``episodes`` envs, SAME_STEP autoreset).  Building one
+    compiles its simulator's kernels (~15 s on the 2-core box), so a caller that evaluates many
+    checkpoints of one config builds it once and passes it to every call."""
+    import taichi_quad as tq
+
+    return tq.QuadVecEnv(num_envs=episodes, config=eval_env_config(cfg, rough, course), autoreset_mode="same_step")
+
+
+def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = "", env=None):
+    """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``: the
+    config's course preset (or ``course``), at full difficulty (never the curriculum's levels).
+    ``env``: an env from :func:`make_eval_env` with the same arguments, reused (reset with
+    ``seed``, so the courses and results are those of a new env); None builds one."""
+    if env is None:
+        env = make_eval_env(cfg, rough, episodes, course)
+    elif env.num_envs != episodes or env.config != eval_env_config(cfg, rough, course):
+        raise ValueError(f"env: built for another evaluation ({env.num_envs} envs); make it with "
+                         f"make_eval_env(cfg, rough={rough}, episodes={episodes}, course={course!r})")
     obs, _ = env.reset(seed=seed)
     terrains = [env.course(i) for i in range(episodes)]  # before any autoreset replaces them
     done = np.zeros(episodes, bool)

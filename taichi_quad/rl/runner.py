@@ -105,37 +105,49 @@ class Trainer:
         return self.norm(obs) if self.norm is not None else obs.astype(np.float32)
 
     def collect(self):
-        """One rollout of ``steps_per_env`` steps of every env; returns (storage, mean reward terms)."""
+        """One rollout of ``steps_per_env`` steps of every env; returns (storage, mean reward terms).
+
+        V of the state after step t is V of step t + 1's observation (the normaliser and the
+        networks do not change within a rollout), so it is not computed twice: one value pass
+        per step, plus one for the states where an episode ended (``final_obs``) and one after
+        the last step."""
         cfg = self.cfg
         T, N = cfg.steps_per_env, cfg.envs
         buf = RolloutStorage(T, N, self.obs_dim, self.act_dim)
         raw_obs = []
         terms = {}
+        o = torch.as_tensor(self._norm_obs(self.obs))
+        with torch.no_grad():
+            v = self.model.value(o)
+        final = []  # (t, done rows, V(final_obs) of those rows)
         for t in range(T):
             raw_obs.append(self.obs)
-            o = torch.as_tensor(self._norm_obs(self.obs))
             with torch.no_grad():
                 a, logp, mu, log_std = self.model.act(o)
-                v = self.model.value(o)
             nobs, r, term, trunc, info = self.env.step(a.numpy())
             done = term | trunc
-            nxt = nobs
             if done.any():
                 if "final_obs" in info:
-                    nxt = nobs.copy()
                     fo = info["final_obs"]
                     mask = info["_final_obs"]
-                    nxt[mask] = np.stack(fo[mask]) if fo.dtype == object else fo[mask]
+                    rows = np.nonzero(mask)[0]
+                    fin = np.stack(fo[mask]) if fo.dtype == object else fo[mask]
+                    with torch.no_grad():
+                        final.append((t, torch.as_tensor(rows), self.model.value(torch.as_tensor(self._norm_obs(fin)))))
                 self._record_episodes(info, done)
+            o_next = torch.as_tensor(self._norm_obs(nobs))
             with torch.no_grad():
-                nv = self.model.value(torch.as_tensor(self._norm_obs(nxt)))
-            buf.insert(t, obs=o, act=a, logp=logp, val=v, rew=torch.as_tensor(r, dtype=torch.float32), next_val=nv,
+                v_next = self.model.value(o_next)
+            buf.insert(t, obs=o, act=a, logp=logp, val=v, rew=torch.as_tensor(r, dtype=torch.float32), next_val=v_next,
                        term=torch.as_tensor(term, dtype=torch.float32), trunc=torch.as_tensor(trunc, dtype=torch.float32),
                        mu=mu, log_std=log_std)
             for k, val in info.items():
                 if k.startswith(("reward_", "curriculum_")):
                     terms.setdefault(k, []).append(float(np.mean(val)))
             self.obs = nobs
+            o, v = o_next, v_next
+        for t, rows, vf in final:  # where an episode ended, V(final_obs), not V(the reset's obs)
+            buf["next_val"][t, rows] = vf
         if self.norm is not None:
             self.norm.update(np.concatenate(raw_obs))
         self.global_step += T * N
