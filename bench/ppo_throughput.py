@@ -5,7 +5,7 @@ Runs each for a fixed number of iterations at --envs N and reports env samples/s
 collection (env stepping + policy inference) and update (SGD) times separately; the first
 iteration (kernel compilation, warm-up) is dropped.  The rsl_rl entry is rsl-rl-lib's
 OnPolicyRunner on the same env (``bench/rsl_rl_adapter.py``) with our ``parallel`` preset's
-settings: [256, 256] tanh actor and critic, observation normalisation, 24 steps per env,
+settings: its networks (tanh actor and critic), observation normalisation, 24 steps per env,
 5 epochs x 4 minibatches, adaptive lr.  It is skipped (with a message) if rsl-rl-lib is not
 installed: ``pip install rsl-rl-lib==5.5.1``.
 
@@ -32,8 +32,10 @@ def main():
     ap.add_argument("--out", default="bench/results/ppo_throughput.json")
     args = ap.parse_args()
     res = dict(provenance(), envs=args.envs, presets={})
-    for preset in ("parallel", "paper"):
-        cfg = preset_config(preset, envs=args.envs, progress=False, checkpoint_every=10**6)
+    # the default, the network it had before the speed issue (docs/throughput.md), the paper's
+    for name, preset, kw in (("parallel", "parallel", {}), ("parallel, [256, 256] (the default before)", "parallel",
+                                                            dict(hidden=(256, 256))), ("paper", "paper", {})):
+        cfg = preset_config(preset, envs=args.envs, progress=False, checkpoint_every=10**6, **kw)
         cfg.total_steps = cfg.steps_per_env * cfg.envs * args.iterations
         with tempfile.TemporaryDirectory() as d:
             tr = Trainer(cfg)
@@ -42,10 +44,10 @@ def main():
         per_iter = cfg.steps_per_env * cfg.envs
         c = float(np.mean([r["collect_s"] for r in rows]))
         u = float(np.mean([r["update_s"] for r in rows]))
-        res["presets"][preset] = dict(samples_per_iteration=per_iter, collect_s=c, update_s=u,
+        res["presets"][name] = dict(hidden=list(cfg.hidden), samples_per_iteration=per_iter, collect_s=c, update_s=u,
                                       samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
                                       sgd_steps_per_iteration=cfg.epochs * max(1, per_iter // (cfg.minibatch_size or per_iter // cfg.minibatches)))
-        print(preset, res["presets"][preset], flush=True)
+        print(name, res["presets"][name], flush=True)
     try:
         import rsl_rl_adapter
     except ImportError as e:
@@ -64,13 +66,14 @@ def main():
         c = float(np.mean([t[0] for t in times]))
         u = float(np.mean([t[1] for t in times]))
         res["presets"][f"rsl_rl {version('rsl-rl-lib')} (parallel settings)"] = dict(
-            samples_per_iteration=per_iter, collect_s=c, update_s=u, samples_per_s=per_iter / (c + u),
-            collect_samples_per_s=per_iter / c, sgd_steps_per_iteration=cfg.epochs * cfg.minibatches)
+            hidden=list(cfg.hidden), samples_per_iteration=per_iter, collect_s=c, update_s=u,
+            samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
+            sgd_steps_per_iteration=cfg.epochs * cfg.minibatches)
     write_json(args.out, res)
-    print("\n| preset | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("\n| preset | networks | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for k, r in res["presets"].items():
-        print(f"| {k} | {r['samples_per_iteration']} | {r['collect_s']:.2f} | {r['update_s']:.2f} | "
+        print(f"| {k} | {r['hidden']} | {r['samples_per_iteration']} | {r['collect_s']:.2f} | {r['update_s']:.2f} | "
               f"{r['samples_per_s']:,.0f} | {r['collect_samples_per_s']:,.0f} |")
 
 

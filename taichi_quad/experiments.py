@@ -6,6 +6,10 @@ runs them x seeds as a Ray Tune sweep (``taichi_quad.sweep``).
 import shlex
 
 STEPS = 6_000_000
+# The networks every result in docs/ was trained with: the trainer's default until the speed
+# issue made it [128, 128] (docs/throughput.md, "Time to a good policy").  Rows that name no
+# --hidden get these, so the committed tables stay reproducible.
+HIDDEN = "--hidden 256 256"
 
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
@@ -64,6 +68,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         del args[i:i + 2]
     if "--total-steps" not in args:
         args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
+    if "--hidden" not in args and "--preset" not in args:
+        args += shlex.split(HIDDEN)
     if seed is not None:
         args += ["--seed", str(int(seed))]
     return args

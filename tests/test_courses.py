@@ -114,3 +114,23 @@ def test_evaluation_ignores_the_curriculum_and_takes_a_course(f32):
     finally:
         tq.QuadVecEnv.__init__ = orig
     assert seen["config"].curriculum is False and seen["config"].course.gap_width == tq.CourseConfig().gap_width
+
+
+def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):
+    """run_episodes(env=...) resets the env with the seed: a call after another seed's gives the
+    same results as the first call on the freshly built env (what env=None does)."""
+    from taichi_quad.rl.config import PPOConfig
+    from taichi_quad.rl.evaluate import make_eval_env, run_episodes
+    from taichi_quad.rl.networks import ActorCritic
+
+    cfg = PPOConfig(envs=4, env_kw="max_episode_steps=40")
+    model = ActorCritic(44, 8, (8,), False, -1.0)
+    env = make_eval_env(cfg, True, 3)
+    first = run_episodes(cfg, model, None, True, 3, seed=21, env=env)
+    other = run_episodes(cfg, model, None, True, 3, seed=22, env=env)
+    again = run_episodes(cfg, model, None, True, 3, seed=21, env=env)
+    assert again == first and other["mean_progress"] != first["mean_progress"]
+    with pytest.raises(ValueError, match="another evaluation"):
+        run_episodes(cfg, model, None, False, 3, seed=21, env=env)  # built for rough courses
+    with pytest.raises(ValueError, match="another evaluation"):
+        run_episodes(cfg, model, None, True, 2, seed=21, env=env)

@@ -325,3 +325,31 @@ def test_ctrl_c_writes_a_checkpoint(tmp_path):
     assert "interrupted" in out
     d = ppo.load_checkpoint(tmp_path / "sig" / "checkpoints" / "last.pt")
     assert d["iteration"] >= 2
+
+
+def test_reward_norm_divides_by_the_running_std_of_the_return_and_resumes(tmp_path):
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False,
+                        out_dir=str(tmp_path), run_name="rn", hidden=(8, 8), reward_norm=True, checkpoint_every=1)
+    tr = ppo.Trainer(cfg)
+    seen = []
+    step = tr.env.step
+
+    def recording_step(a):
+        out = step(a)
+        seen.append(out)
+        return out
+
+    tr.env.step = recording_step
+    buf, terms = tr.collect()
+    acc, returns, expected = np.zeros(5), [], []
+    for _nobs, r, term, trunc, _info in seen:  # the discounted return of each env, restarting at episode ends
+        acc = acc * cfg.gamma + r
+        returns.append(acc.copy())
+        expected.append(r / np.sqrt(np.var(np.concatenate(returns)) + 1e-8))
+        acc[term | trunc] = 0.0
+    np.testing.assert_allclose(buf["rew"].numpy(), np.array(expected), rtol=1e-3)  # the normaliser's prior: count 1e-4
+    assert terms["reward_per_step"] == pytest.approx(np.mean([s[1] for s in seen]))  # the log keeps raw rewards
+    tr.env.step = step
+    last = tr.train(tmp_path / "rn")
+    resumed = ppo.Trainer(ppo.PPOConfig(**{**cfg.__dict__, "resume": str(last)}))
+    assert np.array_equal(resumed.ret_acc, tr.ret_acc) and resumed.ret_norm.var == pytest.approx(tr.ret_norm.var)

@@ -33,3 +33,11 @@ def test_goals_need_both_terrains_and_summary_takes_the_worse_one():
            "2": dict(at={"5.0": dict(met=False)})}  # seed 2 wrote no checkpoint by then
     s = tts.summarise(per, [5.0])["5.0"]
     assert s == dict(seeds=2, met=1, median_success=(0.95 + 0.80) / 2, worst_success=0.80)
+
+
+def test_evaluate_only_needs_the_runs(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        tts.main(["--evaluate-only", "--seeds", "0", "--work", str(tmp_path)])
+    assert "no training run in" in capsys.readouterr().err

@@ -88,6 +88,7 @@ def save_checkpoint(path, trainer) -> Path:
     d = dict(
         version=CKPT_VERSION, config=dataclasses.asdict(trainer.cfg), model=trainer.model.state_dict(),
         obs_norm=trainer.norm.state_dict() if trainer.norm else None, **trainer.alg.state_dict(),
+        return_norm=trainer.return_norm_state(),
         iteration=trainer.iteration, global_step=trainer.global_step,
         rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
         env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window, wall_s=trainer.wall_s(),
@@ -122,8 +123,10 @@ def load_checkpoint(path, cfg: Optional[PPOConfig] = None, policy_ok: bool = Fal
         raise SystemExit(f"error: {path} is an exported policy (networks only); training needs a full checkpoint "
                          "from runs/<name>/checkpoints/")
     if cfg is not None:
-        diff = {k: (d["config"].get(k), v) for k, v in dataclasses.asdict(cfg).items()
-                if k not in RESUMABLE_CHANGES and _norm(d["config"].get(k)) != _norm(v)}
+        # a field newer than the checkpoint counts as its default there
+        defaults = {f.name: f.default for f in dataclasses.fields(PPOConfig)}
+        diff = {k: (d["config"].get(k, defaults.get(k)), v) for k, v in dataclasses.asdict(cfg).items()
+                if k not in RESUMABLE_CHANGES and _norm(d["config"].get(k, defaults.get(k))) != _norm(v)}
         if diff:
             lines = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in sorted(diff.items()))
             raise SystemExit(f"error: checkpoint {path} was made with a different config ({lines})")

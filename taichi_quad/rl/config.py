@@ -67,6 +67,9 @@ class PPOConfig:
     norm_adv: bool = True
     obs_norm: bool = True
     obs_clip: float = 10.0
+    # scale the rewards PPO learns from by a running std of the discounted return (Gymnasium's
+    # NormalizeReward; logged rewards stay raw)
+    reward_norm: bool = False
     # io
     run_name: str = ""
     out_dir: str = "runs"

@@ -64,6 +64,9 @@ class Trainer:
         self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
         self.alg = PPO(self.model, cfg)
         self.norm = RunningNorm(self.obs_dim, cfg.obs_clip) if cfg.obs_norm else None
+        # reward_norm: running variance of each env's discounted return, and those returns
+        self.ret_norm = RunningNorm(1) if cfg.reward_norm else None
+        self.ret_acc = np.zeros(cfg.envs)
         self.iteration = 0
         self.global_step = 0
         self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
@@ -94,6 +97,27 @@ class Trainer:
             self.env.set_state_dict(d["env_state"])
             self.obs = d["obs"]
         self.ep_window = d["episode_stats"]
+        rn = d.get("return_norm")
+        if self.ret_norm is not None and rn is not None:
+            self.ret_norm.load_state_dict(rn["norm"])
+            self.ret_acc = rn["returns"].copy()
+
+    def return_norm_state(self):
+        """The reward normaliser's state for a checkpoint (None when ``reward_norm`` is off)."""
+        if self.ret_norm is None:
+            return None
+        return dict(norm=self.ret_norm.state_dict(), returns=self.ret_acc.copy())
+
+    def _scale_rewards(self, r, done):
+        """Rewards for the learner: ``r`` / the running std of the discounted return (Gymnasium's
+        NormalizeReward: the return is accumulated, the variance updated, then the reward divided;
+        an ended episode's return restarts at 0)."""
+        if self.ret_norm is None:
+            return r
+        self.ret_acc = self.ret_acc * self.cfg.gamma + r
+        self.ret_norm.update(self.ret_acc[:, None])
+        self.ret_acc[done] = 0.0
+        return r / np.sqrt(self.ret_norm.var[0] + 1e-8)
 
     def wall_s(self) -> float:
         """Wall-clock seconds of training so far: from this process's start (imports, Taichi
@@ -115,6 +139,7 @@ class Trainer:
         T, N = cfg.steps_per_env, cfg.envs
         buf = RolloutStorage(T, N, self.obs_dim, self.act_dim)
         raw_obs = []
+        raw_rew = []  # mean raw reward per step, for the log
         terms = {}
         o = torch.as_tensor(self._norm_obs(self.obs))
         with torch.no_grad():
@@ -138,6 +163,8 @@ class Trainer:
             o_next = torch.as_tensor(self._norm_obs(nobs))
             with torch.no_grad():
                 v_next = self.model.value(o_next)
+            raw_rew.append(float(np.mean(r)))
+            r = self._scale_rewards(np.asarray(r, np.float64), done)
             buf.insert(t, obs=o, act=a, logp=logp, val=v, rew=torch.as_tensor(r, dtype=torch.float32), next_val=v_next,
                        term=torch.as_tensor(term, dtype=torch.float32), trunc=torch.as_tensor(trunc, dtype=torch.float32),
                        mu=mu, log_std=log_std)
@@ -151,7 +178,9 @@ class Trainer:
         if self.norm is not None:
             self.norm.update(np.concatenate(raw_obs))
         self.global_step += T * N
-        return buf, {k: float(np.mean(v)) for k, v in terms.items()}
+        terms = {k: float(np.mean(v)) for k, v in terms.items()}
+        terms["reward_per_step"] = float(np.mean(raw_rew))
+        return buf, terms
 
     def _record_episodes(self, info, mask):
         fi = info.get("final_info", {})
@@ -221,7 +250,7 @@ class Trainer:
                 w = self.ep_window
                 m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
-                         reward_per_step=float(buf["rew"].mean()), lr=self.lr, kl_coeff=self.kl_coeff,
+                         lr=self.lr, kl_coeff=self.kl_coeff,
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
                          episode_length=float(np.mean(w["lengths"])) if w["lengths"] else None,
                          success_rate=float(np.mean(w["success"])) if w["success"] else None,
