@@ -12,10 +12,10 @@ Presets:
   value error clamped at vf_clip 10, minibatches of 20, 20 epochs, 4000 samples per iteration.
   With N envs each env collects ceil(4000 / N) steps per iteration (RLlib's fragment of 200
   with 20 workers is the N = 20 case), so an iteration always holds >= 4000 samples.
-* ``parallel``: legged_gym / rsl_rl style for many envs: 24 steps per env, 4 minibatches,
-  5 epochs, clip 0.2, lr 1e-3 adapted after every minibatch toward KL 0.01, a free
-  (state-independent) log-std starting at -1 (std 0.37), entropy coefficient 0.001,
-  advantages normalised, grad-norm clip 1.
+* ``parallel``: legged_gym / rsl_rl style for many envs: separate policy and value MLPs
+  [128, 128] tanh, 24 steps per env, 4 minibatches, 5 epochs, clip 0.2, lr 1e-3 adapted after
+  every minibatch toward KL 0.01, a free (state-independent) log-std starting at -1 (std 0.37),
+  entropy coefficient 0.001, advantages normalised, grad-norm clip 1, 6.14 M steps.
 """
 import argparse
 import math
@@ -38,7 +38,7 @@ class PPOConfig:
     gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
     course: str = ""  # taichi_quad only: course preset ("default", "challenging"); "" = the env id's
     curriculum: bool = False  # taichi_quad only: terrain curriculum (per-env difficulty levels)
-    total_steps: int = 10_000_000  # 11.5 min on the 2-core dev box; see docs/results.md
+    total_steps: int = 6_144_000  # 500 iterations of 512 x 24, ~5 min on the 2-core dev box (docs/throughput.md)
     seed: int = 0
     arch: str = "cpu"
     # rollout
@@ -47,7 +47,7 @@ class PPOConfig:
     gamma: float = 0.99
     lam: float = 0.95
     # model
-    hidden: Tuple[int, ...] = (256, 256)
+    hidden: Tuple[int, ...] = (128, 128)  # [256, 256] until the speed issue: 1.9x the update time, no better
     state_dependent_std: bool = False
     init_log_std: float = -1.0  # initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)
     # optimisation
