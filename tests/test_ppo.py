@@ -128,14 +128,8 @@ class Countdown(gym.Env):
 gym.register("Countdown-v0", entry_point=Countdown)
 
 
-def test_collect_next_values_are_values_of_the_true_next_states(tmp_path):
-    """The rollout reuses step t + 1's value as V of the state after step t; where an episode
-    ended it must be V(final_obs) instead.  Checked against V recomputed from what the env
-    returned at each step."""
-    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=6, rollout_steps=10, total_steps=60, progress=False,
-                        out_dir=str(tmp_path), run_name="cd", hidden=(16, 16), obs_norm=True)
-    tr = ppo.Trainer(cfg)
-    tr.norm.update(np.random.default_rng(0).normal(size=(50, 2)))  # a non-trivial normaliser
+def _record_steps(tr):
+    """Make ``tr.env.step`` append what it returns to a list; returns (that list, the original step)."""
     seen = []
     step = tr.env.step
 
@@ -145,6 +139,18 @@ def test_collect_next_values_are_values_of_the_true_next_states(tmp_path):
         return out
 
     tr.env.step = recording_step
+    return seen, step
+
+
+def test_collect_next_values_are_values_of_the_true_next_states(tmp_path):
+    """The rollout reuses step t + 1's value as V of the state after step t; where an episode
+    ended it must be V(final_obs) instead.  Checked against V recomputed from what the env
+    returned at each step."""
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=6, rollout_steps=10, total_steps=60, progress=False,
+                        out_dir=str(tmp_path), run_name="cd", hidden=(16, 16), obs_norm=True)
+    tr = ppo.Trainer(cfg)
+    tr.norm.update(np.random.default_rng(0).normal(size=(50, 2)))  # a non-trivial normaliser
+    seen, _step = _record_steps(tr)
     norm = copy.deepcopy(tr.norm)  # collect() updates the normaliser after the rollout
     buf, _ = tr.collect()
     ends = 0
@@ -331,15 +337,7 @@ def test_reward_norm_divides_by_the_running_std_of_the_return_and_resumes(tmp_pa
     cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False,
                         out_dir=str(tmp_path), run_name="rn", hidden=(8, 8), reward_norm=True, checkpoint_every=1)
     tr = ppo.Trainer(cfg)
-    seen = []
-    step = tr.env.step
-
-    def recording_step(a):
-        out = step(a)
-        seen.append(out)
-        return out
-
-    tr.env.step = recording_step
+    seen, step = _record_steps(tr)
     buf, terms = tr.collect()
     acc, returns, expected = np.zeros(5), [], []
     for _nobs, r, term, trunc, _info in seen:  # the discounted return of each env, restarting at episode ends
