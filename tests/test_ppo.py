@@ -351,3 +351,32 @@ def test_reward_norm_divides_by_the_running_std_of_the_return_and_resumes(tmp_pa
     last = tr.train(tmp_path / "rn")
     resumed = ppo.Trainer(ppo.PPOConfig(**{**cfg.__dict__, "resume": str(last)}))
     assert np.array_equal(resumed.ret_acc, tr.ret_acc) and resumed.ret_norm.var == pytest.approx(tr.ret_norm.var)
+
+
+def test_policy_avg_is_a_moving_average_that_evaluation_export_and_resume_use(tmp_path, monkeypatch):
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=36, progress=False,
+                        out_dir=str(tmp_path), run_name="avg", hidden=(8, 8), policy_avg=0.8, checkpoint_every=1)
+    tr = ppo.Trainer(cfg)
+    avg = _params(tr.model)  # the average starts at the initial weights
+    for _ in range(2):
+        buf, _ = tr.collect()
+        tr.update(buf)
+        avg = 0.8 * avg + 0.2 * _params(tr.model)
+        assert torch.allclose(_params(tr.model_avg), avg, atol=1e-6)
+    assert not torch.allclose(_params(tr.model_avg), _params(tr.model), atol=1e-4)
+    last = tr.train(tmp_path / "avg")
+    # evaluation and export act with the average, not the last weights
+    from taichi_quad.rl import evaluate
+
+    monkeypatch.setattr(evaluate, "OBS_DIM", 2)  # Countdown's networks
+    monkeypatch.setattr(evaluate, "ACTION_DIM", 1)
+    _cfg, model, _norm = evaluate.load_policy(last)
+    assert torch.equal(_params(model), _params(tr.model_avg))
+    pol = ppo.load_checkpoint(ppo.export_policy(last, tmp_path / "pol.pt"), policy_ok=True)
+    assert all(torch.equal(pol["model"][k], v) for k, v in tr.model_avg.state_dict().items())
+    # a resumed run continues both
+    resumed = ppo.Trainer(ppo.PPOConfig(**{**cfg.__dict__, "resume": str(last)}))
+    assert torch.equal(_params(resumed.model_avg), _params(tr.model_avg))
+    assert torch.equal(_params(resumed.model), _params(tr.model))
+    with pytest.raises(ValueError, match="policy_avg"):
+        ppo.PPOConfig(env_id="Countdown-v0", policy_avg=1.0).validate()

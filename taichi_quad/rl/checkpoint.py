@@ -87,6 +87,7 @@ def save_checkpoint(path, trainer) -> Path:
     env_state = env.get_state_dict() if hasattr(env, "get_state_dict") else None
     d = dict(
         version=CKPT_VERSION, config=dataclasses.asdict(trainer.cfg), model=trainer.model.state_dict(),
+        model_avg=trainer.model_avg.state_dict() if trainer.model_avg is not None else None,
         obs_norm=trainer.norm.state_dict() if trainer.norm else None, **trainer.alg.state_dict(),
         return_norm=trainer.return_norm_state(),
         iteration=trainer.iteration, global_step=trainer.global_step,
@@ -101,10 +102,17 @@ def export_policy(checkpoint, out, **meta) -> Path:
     no optimiser or env state) to ``out``; ``meta`` (e.g. evaluation results) is stored with it.
     :func:`load_checkpoint` with ``policy_ok=True`` (and so ``rl/evaluate.py``) reads it."""
     d = load_checkpoint(checkpoint)
-    p = dict(version=CKPT_VERSION, kind="policy", config=d["config"], model=d["model"], obs_norm=d["obs_norm"],
+    p = dict(version=CKPT_VERSION, kind="policy", config=d["config"], model=policy_weights(d), obs_norm=d["obs_norm"],
              iteration=d["iteration"], global_step=d["global_step"], wall_s=d.get("wall_s"),
              source=str(checkpoint), git_commit=git_commit(short=False), meta=meta)
     return _atomic_save(p, Path(out))
+
+
+def policy_weights(d: dict) -> dict:
+    """The networks' weights that act for a checkpoint ``d``: its moving average of the weights
+    when it kept one (``policy_avg`` > 0), else its last weights.  (An exported policy's
+    ``model`` already is that.)"""
+    return d.get("model_avg") or d["model"]
 
 
 def load_checkpoint(path, cfg: Optional[PPOConfig] = None, policy_ok: bool = False) -> dict:

@@ -70,6 +70,10 @@ class PPOConfig:
     # scale the rewards PPO learns from by a running std of the discounted return (Gymnasium's
     # NormalizeReward; logged rewards stay raw)
     reward_norm: bool = False
+    # > 0: also keep an exponential moving average of the networks' weights, decay per
+    # iteration (Polyak averaging); checkpoints store it as ``model_avg`` and evaluation and
+    # export use it (docs/training.md). 0: off, the last weights are the policy
+    policy_avg: float = 0.0
     # io
     run_name: str = ""
     out_dir: str = "runs"
@@ -89,6 +93,8 @@ class PPOConfig:
                 raise ValueError(f"{name}: must be >= 1")
         if self.lr_schedule not in ("fixed", "adaptive"):
             raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
+        if not 0.0 <= self.policy_avg < 1.0:
+            raise ValueError(f"policy_avg: the average's decay per iteration must be in [0, 1), got {self.policy_avg}")
         if self.rollout_steps < 1 and self.train_batch < 1:
             raise ValueError("rollout_steps or train_batch must be >= 1")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..envs.layout import ACTION_DIM, OBS_DIM
-from .checkpoint import load_checkpoint
+from .checkpoint import load_checkpoint, policy_weights
 from .config import PPOConfig
 from .env import env_kwargs
 from .networks import ActorCritic, RunningNorm
@@ -25,11 +25,12 @@ EVAL_SEED_BASE = 2**20
 
 
 def load_policy(path):
-    """(PPOConfig, ActorCritic in eval mode, RunningNorm or None) from a checkpoint or an exported policy."""
+    """(PPOConfig, ActorCritic in eval mode, RunningNorm or None) from a checkpoint or an exported
+    policy; a checkpoint's moving average of the weights (``policy_avg``) when it has one."""
     d = load_checkpoint(path, policy_ok=True)
     cfg = PPOConfig.from_dict(d["config"])
     model = ActorCritic(OBS_DIM, ACTION_DIM, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
-    model.load_state_dict(d["model"])
+    model.load_state_dict(policy_weights(d))
     model.eval()
     norm = None
     if d["obs_norm"] is not None:

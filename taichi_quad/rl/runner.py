@@ -7,6 +7,7 @@ A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
 normalisation uses running statistics (saved in checkpoints); truncated episodes are
 bootstrapped from V(final_obs).
 """
+import copy
 import dataclasses
 import json
 import math
@@ -63,6 +64,8 @@ class Trainer:
         self.act_dim = int(np.prod(self.env.single_action_space.shape))
         self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
         self.alg = PPO(self.model, cfg)
+        # policy_avg: the moving average of the weights that evaluation and export use
+        self.model_avg = copy.deepcopy(self.model) if cfg.policy_avg > 0 else None
         self.norm = RunningNorm(self.obs_dim, cfg.obs_clip) if cfg.obs_norm else None
         # reward_norm: running variance of each env's discounted return, and those returns
         self.ret_norm = RunningNorm(1) if cfg.reward_norm else None
@@ -85,6 +88,9 @@ class Trainer:
 
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
+        if self.model_avg is not None:
+            # a checkpoint from before the option starts its average at its weights
+            self.model_avg.load_state_dict(d.get("model_avg") or d["model"])
         self.alg.load_state_dict(d)
         if self.norm is not None:
             self.norm.load_state_dict(d["obs_norm"])
@@ -198,7 +204,17 @@ class Trainer:
             w[k] = w[k][-200:]
 
     def update(self, buf: RolloutStorage) -> dict:
-        return self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
+        st = self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
+        if self.model_avg is not None:
+            self.average_weights()
+        return st
+
+    def average_weights(self) -> None:
+        """One step of the weights' moving average: avg <- d avg + (1 - d) weights (``policy_avg`` = d)."""
+        d = self.cfg.policy_avg
+        with torch.no_grad():
+            for pa, p in zip(self.model_avg.parameters(), self.model.parameters()):
+                pa.mul_(d).add_(p, alpha=1.0 - d)
 
     # ------------------------------------------------------------------
     def train(self, run_dir: Path, callback=None):
