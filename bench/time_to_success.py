@@ -89,7 +89,7 @@ def meets(row: dict, goal) -> bool:
 _ENVS = {}  # (rough, episodes, env config) -> env: built once (a new env compiles its kernels, ~15 s)
 
 
-def evaluate(path: Path, episodes: int) -> dict:
+def evaluate(path: Path, episodes: int, actions: str = "mean") -> dict:
     from taichi_quad.rl.evaluate import eval_env_config, load_policy, make_eval_env, run_episodes
 
     cfg, model, norm = load_policy(path)
@@ -98,7 +98,7 @@ def evaluate(path: Path, episodes: int) -> dict:
         key = (rough, episodes, repr(eval_env_config(cfg, rough)))
         if key not in _ENVS:
             _ENVS[key] = make_eval_env(cfg, rough, episodes)
-        r = run_episodes(cfg, model, norm, rough, episodes, VALIDATION + k, env=_ENVS[key])
+        r = run_episodes(cfg, model, norm, rough, episodes, VALIDATION + k, env=_ENVS[key], actions=actions)
         row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
     return row
 
@@ -121,7 +121,8 @@ def summarise(per_seed: dict, at_minutes) -> dict:
 
 def markdown(res: dict) -> str:
     lines = [f"Time to success, `python bench/time_to_success.py {res['argv']}`; machine {res['machine']}, commit "
-             f"{res['commit']}; {res['episodes']} + {res['episodes']} validation courses per threshold.", "",
+             f"{res['commit']}; {res['episodes']} + {res['episodes']} validation courses per threshold"
+             f"{'; actions sampled from the policy, not its mean' if res.get('actions') == 'sample' else ''}.", "",
              *([f"Trained at commit(s) {', '.join(sorted(trained))}; evaluated at {res['commit']}.", ""]
                if (trained := {str(s.get('trained_at_commit'))[:7] for s in res['seeds'].values()}) != {res['commit'][:7]}
                else []),
@@ -171,7 +172,8 @@ def figure(res: dict, path: Path):
     axes[0].set_ylabel("success %")
     axes[0].legend()
     flags = " ".join(f for f in res["ppo_flags"] if f not in ("--arch", "cpu"))
-    fig.suptitle(f"python rl/ppo.py --envs 512 {flags} on {res['machine']}".replace("  ", " "))
+    acts = ", sampled actions" if res.get("actions") == "sample" else ""
+    fig.suptitle(f"python rl/ppo.py --envs 512 {flags} on {res['machine']}{acts}".replace("  ", " "))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -189,6 +191,9 @@ def main(argv=None):
     ap.add_argument("--work", default="runs/time_to_success", help="where the training runs go")
     ap.add_argument("--out", default="bench/results/time_to_success", help="output stem (.json, .md, .png)")
     ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    ap.add_argument("--actions", default="mean", choices=["mean", "sample"],
+                    help="mean: the deterministic policy (the goals' test); sample: actions drawn as in training "
+                         "(to measure how much the deterministic policy loses)")
     ap.add_argument("--evaluate-only", action="store_true",
                     help="no training: evaluate the runs already in --work (seed<S> folders of an earlier call)")
     args = ap.parse_args(argv)
@@ -221,7 +226,7 @@ def main(argv=None):
         curve = []
         if args.curve_every > 0:
             for it, wall, steps, p in ck[::args.curve_every]:
-                curve.append(dict(iteration=it, wall_s=wall, global_step=steps, **evaluate(p, args.curve_episodes)))
+                curve.append(dict(iteration=it, wall_s=wall, global_step=steps, **evaluate(p, args.curve_episodes, args.actions)))
                 log(f"seed {seed}: curve iter {it} ({wall:.0f} s): rough {100 * curve[-1]['rough_success_rate']:.0f} %, "
                     f"flat {100 * curve[-1]['flat_success_rate']:.0f} %")
         at = {}
@@ -232,7 +237,7 @@ def main(argv=None):
                 continue
             it, wall, steps, p = c
             r = dict(iteration=it, wall_s=wall, global_step=steps, checkpoint=str(p.relative_to(ROOT) if p.is_relative_to(ROOT) else p),
-                     **evaluate(p, args.episodes))
+                     **evaluate(p, args.episodes, args.actions))
             r["met"] = meets(r, GOALS[mins]) if mins in GOALS else None
             at[str(mins)] = r
             log(f"seed {seed}: at {mins:g} min, iter {it} ({wall:.0f} s, {steps / 1e6:.2f} M steps): rough "
@@ -245,7 +250,7 @@ def main(argv=None):
         per[str(seed)] = dict(curve=curve, at=at, trained_at_commit=trained)
     argv_s = shlex.join(sys.argv[1:] if argv is None else argv)
     res = dict(provenance(), argv=argv_s, minutes=args.minutes, at_minutes=args.at, episodes=args.episodes,
-               curve_episodes=args.curve_episodes, validation_seed_base=VALIDATION, ppo_flags=ppo,
+               curve_episodes=args.curve_episodes, validation_seed_base=VALIDATION, ppo_flags=ppo, actions=args.actions,
                goals={str(k): dict(min_success=v[0], max_falls=v[1]) for k, v in GOALS.items()},
                seeds=per, summary=summarise(per, args.at))
     out = ROOT / args.out if not os.path.isabs(args.out) else Path(args.out)

@@ -134,3 +134,9 @@ def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):
         run_episodes(cfg, model, None, False, 3, seed=21, env=env)  # built for rough courses
     with pytest.raises(ValueError, match="another evaluation"):
         run_episodes(cfg, model, None, True, 2, seed=21, env=env)
+    # actions sampled from the Gaussian (as in training): other results, reproducible by seed
+    sampled = run_episodes(cfg, model, None, True, 3, seed=21, env=env, actions="sample")
+    assert sampled["actions"] == "sample" and sampled["mean_progress"] != first["mean_progress"]
+    assert run_episodes(cfg, model, None, True, 3, seed=21, env=env, actions="sample") == sampled
+    with pytest.raises(ValueError, match="actions"):
+        run_episodes(cfg, model, None, True, 3, seed=21, env=env, actions="greedy")

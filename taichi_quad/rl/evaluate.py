@@ -39,12 +39,19 @@ def load_policy(path):
     return cfg, model, norm
 
 
-def act(model, norm, obs) -> np.ndarray:
-    """The deterministic policy's actions (n, 8) for raw observations (n, 44)."""
+ACTIONS = ("mean", "sample")
+
+
+def act(model, norm, obs, generator=None) -> np.ndarray:
+    """The policy's actions (n, 8) for raw observations (n, 44): the deterministic policy (the
+    Gaussian's mean, as the paper tests) or, given a ``torch.Generator``, samples of the
+    Gaussian as in training."""
     o = norm(obs) if norm is not None else obs
     with torch.no_grad():
-        a, *_ = model.act(torch.as_tensor(o, dtype=torch.float32), deterministic=True)
-    return a.numpy()
+        mu, log_std = model.dist_params(torch.as_tensor(o, dtype=torch.float32))
+        if generator is None:
+            return mu.numpy()
+        return (mu + torch.exp(log_std) * torch.randn(mu.shape, generator=generator)).numpy()
 
 
 def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
@@ -79,11 +86,17 @@ def make_eval_env(cfg, rough: bool, episodes: int, course: str = ""):
     return tq.QuadVecEnv(num_envs=episodes, config=eval_env_config(cfg, rough, course), autoreset_mode="same_step")
 
 
-def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = "", env=None):
-    """``episodes`` deterministic episodes, one per env, on fresh courses from ``seed``: the
-    config's course preset (or ``course``), at full difficulty (never the curriculum's levels).
+def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = "", env=None,
+                 actions: str = "mean"):
+    """``episodes`` episodes, one per env, on fresh courses from ``seed``: the config's course
+    preset (or ``course``), at full difficulty (never the curriculum's levels).
     ``env``: an env from :func:`make_eval_env` with the same arguments, reused (reset with
-    ``seed``, so the courses and results are those of a new env); None builds one."""
+    ``seed``, so the courses and results are those of a new env); None builds one.
+    ``actions``: "mean" (the deterministic policy, the paper's test) or "sample" (actions drawn
+    from the policy's Gaussian as in training, the noise seeded by ``seed``)."""
+    if actions not in ACTIONS:
+        raise ValueError(f"actions: expected one of {ACTIONS}, got {actions!r}")
+    gen = torch.Generator().manual_seed(seed) if actions == "sample" else None
     if env is None:
         env = make_eval_env(cfg, rough, episodes, course)
     elif env.num_envs != episodes or env.config != eval_env_config(cfg, rough, course):
@@ -94,7 +107,7 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
     done = np.zeros(episodes, bool)
     res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
     while not done.all():
-        obs, r, term, trunc, info = env.step(act(model, norm, obs))
+        obs, r, term, trunc, info = env.step(act(model, norm, obs, gen))
         ended = (term | trunc) & ~done
         if ended.any():
             fi = info["final_info"]
@@ -108,7 +121,7 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
     failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
     for i in np.nonzero(res["success"] == 0)[0]:
         failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
-    return dict(episodes=episodes, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
+    return dict(episodes=episodes, actions=actions, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
                 mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
 
 
@@ -122,6 +135,8 @@ def main(argv=None, description: str = ""):
                          "base, e.g. 2**20 + 1000, to select checkpoints without touching the test courses)")
     ap.add_argument("--course", default="", help="course preset to evaluate on (default: the one the policy "
                                                  "was trained on): default, challenging")
+    ap.add_argument("--actions", default="mean", choices=ACTIONS,
+                    help="mean: the deterministic policy (the paper's test); sample: draw actions as in training")
     ap.add_argument("--out", default="")
     args = ap.parse_args(argv)
     if args.episodes < 1:
@@ -134,10 +149,11 @@ def main(argv=None, description: str = ""):
         from ..courses import course_config
 
         course_config(args.course)  # a clear error for an unknown name
-    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name)
+    out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name,
+               actions=args.actions)
     for k, rough in enumerate((True, False)):
         out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k,
-                                                         course=args.course)
+                                                         course=args.course, actions=args.actions)
     print(json.dumps(out, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))
