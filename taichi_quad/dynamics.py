@@ -38,7 +38,7 @@ from typing import Tuple
 
 import taichi as ti
 
-from .config import N_JOINTS, N_LEGS
+from .config import N_JOINTS, N_LEGS, N_Q
 from .model import SEG_UPPER, Model
 
 
@@ -472,6 +472,10 @@ def limit_sweeps(P: ti.template(), q, vel, B, Sinv, Dinv):
     clamp = ti.Vector.zero(ti.i32, N_JOINTS)
     if ti.static(P.speed_limits or P.joint_limits):
         vlo, vhi = velocity_bounds(P, q)
+        # the second sweep reuses the response columns the first one computed (same values:
+        # they depend on q only); a forward-only cache (no autodiff runs through this function)
+        cols = ti.Matrix.zero(float, N_JOINTS, N_Q)
+        have = ti.Vector.zero(ti.i32, N_JOINTS)
         active = 1
         for sweep in ti.static(range(2)):
             if active:
@@ -482,7 +486,17 @@ def limit_sweeps(P: ti.template(), q, vel, B, Sinv, Dinv):
                         cur = vel[3 + j]
                         tgt = ti.min(ti.max(cur, vlo[j]), vhi[j])
                         if tgt != cur:
-                            x = joint_response(k, i, B, Sinv, Dinv)
+                            x = ti.Vector.zero(float, N_Q)
+                            if ti.static(sweep == 0):
+                                x = joint_response(k, i, B, Sinv, Dinv)
+                                for m in ti.static(range(N_Q)):
+                                    cols[j, m] = x[m]
+                                have[j] = 1
+                            else:
+                                if have[j]:
+                                    x = ti.Vector([cols[j, m] for m in ti.static(range(N_Q))])
+                                else:
+                                    x = joint_response(k, i, B, Sinv, Dinv)
                             im = (tgt - cur) / x[3 + j]
                             vel += im * x
                             imp[sweep * N_JOINTS + j] = im
