@@ -258,9 +258,10 @@ def main(argv=None):
     out.with_suffix(".json").write_text(json.dumps(res, indent=1))
     md = markdown(res)
     out.with_suffix(".md").write_text(md)
-    figure(res, out.with_suffix(".png"))
+    if any(s["curve"] for s in per.values()):
+        figure(res, out.with_suffix(".png"))
     print(md)
-    log(f"wrote {out}.json, .md, .png")
+    log(f"wrote {out}.json, .md" + (", .png" if any(s["curve"] for s in per.values()) else " (no curve, no figure)"))
     return 0
 
 
