@@ -117,7 +117,7 @@ def trial(config: dict) -> None:
     ev = dict(checkpoint=str(last), seed_base=int(config.get("eval_seed_base")))
     n_ep = int(config.get("eval_episodes", 500))
     for k, rough in enumerate((True, False)):
-        ev["rough" if rough else "flat"] = run_episodes(trainer.cfg, trainer.model, trainer.norm, rough, n_ep,
+        ev["rough" if rough else "flat"] = run_episodes(trainer.cfg, trainer.policy_model, trainer.norm, rough, n_ep,
                                                         ev["seed_base"] + k)
     (trial_dir / "eval.json").write_text(json.dumps(ev, indent=1))
     final = dict(done_training=1, iteration=trainer.iteration, global_step=trainer.global_step,

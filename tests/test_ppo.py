@@ -371,7 +371,7 @@ def test_policy_avg_is_a_moving_average_that_evaluation_export_and_resume_use(tm
     monkeypatch.setattr(evaluate, "OBS_DIM", 2)  # Countdown's networks
     monkeypatch.setattr(evaluate, "ACTION_DIM", 1)
     _cfg, model, _norm = evaluate.load_policy(last)
-    assert torch.equal(_params(model), _params(tr.model_avg))
+    assert torch.equal(_params(model), _params(tr.model_avg)) and tr.policy_model is tr.model_avg
     pol = ppo.load_checkpoint(ppo.export_policy(last, tmp_path / "pol.pt"), policy_ok=True)
     assert all(torch.equal(pol["model"][k], v) for k, v in tr.model_avg.state_dict().items())
     # a resumed run continues both

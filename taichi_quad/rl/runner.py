@@ -79,6 +79,12 @@ class Trainer:
             self._restore(self.resumed)
 
     @property
+    def policy_model(self) -> ActorCritic:
+        """The networks that act when this run's policy is evaluated or exported: the moving
+        average of the weights with ``policy_avg`` > 0, else the weights PPO trains."""
+        return self.model_avg if self.model_avg is not None else self.model
+
+    @property
     def lr(self) -> float:
         return self.alg.lr
 
@@ -89,8 +95,7 @@ class Trainer:
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
         if self.model_avg is not None:
-            # a checkpoint from before the option starts its average at its weights
-            self.model_avg.load_state_dict(d.get("model_avg") or d["model"])
+            self.model_avg.load_state_dict(d.get("model_avg") or d["model"])  # none saved: start at the weights
         self.alg.load_state_dict(d)
         if self.norm is not None:
             self.norm.load_state_dict(d["obs_norm"])
