@@ -22,7 +22,7 @@ import torch
 
 from ..provenance import git_commit
 from .algorithm import PPO
-from .checkpoint import find_resumable, load_checkpoint, save_checkpoint
+from .checkpoint import find_resumable, load_checkpoint, policy_weights, save_checkpoint
 from .config import PPOConfig, parse_config
 from .env import make_env
 from .networks import ActorCritic, RunningNorm
@@ -95,7 +95,7 @@ class Trainer:
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
         if self.model_avg is not None:
-            self.model_avg.load_state_dict(d.get("model_avg") or d["model"])  # none saved: start at the weights
+            self.model_avg.load_state_dict(policy_weights(d))  # none saved: start at the weights
         self.alg.load_state_dict(d)
         if self.norm is not None:
             self.norm.load_state_dict(d["obs_norm"])
