@@ -33,7 +33,7 @@ def main(argv=None):
         ap.error("--last and --episodes must be >= 1")
     import taichi_quad as tq
     from taichi_quad.provenance import provenance
-    from taichi_quad.rl.evaluate import eval_env_config, load_policy, make_eval_env, run_episodes
+    from taichi_quad.rl.evaluate import load_policy
 
     tq.init(args.arch)
     out = dict(provenance(), argv=" ".join(sys.argv[1:] if argv is None else argv), rows=[])
@@ -47,13 +47,8 @@ def main(argv=None):
             cfg, model, norm = load_policy(use[-1][3])
             sds = [torch.load(c[3], map_location="cpu", weights_only=False)["model"] for c in use]
             model.load_state_dict({k: sum(sd[k].float() for sd in sds) / len(sds) for k in sds[0]})
-            row = dict(seed=seed, at_minutes=mins, iterations=[c[0] for c in use])
-            for k, (name, rough) in enumerate((("rough", True), ("flat", False))):
-                key = (rough, args.episodes, repr(eval_env_config(cfg, rough)))
-                if key not in tts._ENVS:
-                    tts._ENVS[key] = make_eval_env(cfg, rough, args.episodes)
-                r = run_episodes(cfg, model, norm, rough, args.episodes, tts.VALIDATION + k, env=tts._ENVS[key])
-                row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
+            row = dict(seed=seed, at_minutes=mins, iterations=[c[0] for c in use],
+                       **tts.evaluate_model(cfg, model, norm, args.episodes))
             out["rows"].append(row)
             print(json.dumps(row), flush=True)
     if args.out:

@@ -90,9 +90,15 @@ _ENVS = {}  # (rough, episodes, env config) -> env: built once (a new env compil
 
 
 def evaluate(path: Path, episodes: int, actions: str = "mean") -> dict:
-    from taichi_quad.rl.evaluate import eval_env_config, load_policy, make_eval_env, run_episodes
+    from taichi_quad.rl.evaluate import load_policy
 
-    cfg, model, norm = load_policy(path)
+    return evaluate_model(*load_policy(path), episodes, actions)
+
+
+def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean") -> dict:
+    """A policy's success and fall rates on ``episodes`` rough + ``episodes`` flat validation courses."""
+    from taichi_quad.rl.evaluate import eval_env_config, make_eval_env, run_episodes
+
     row = {}
     for k, (name, rough) in enumerate((("rough", True), ("flat", False))):
         key = (rough, episodes, repr(eval_env_config(cfg, rough)))
