@@ -44,9 +44,13 @@ def ablate(n, rounds, steps, rng):
     sims = {}
     base = tq.ModelConfig()
     lo, hi = np.array(base.joint_lower), np.array(base.joint_upper)
+    courses = None
     for name, kw in VARIANTS.items():
         sim = tq.Simulator(n, tq.ModelConfig(**kw))
-        sim.random_courses(pool)
+        if courses is None:
+            courses = sim.random_courses(pool)
+        else:
+            sim.set_terrain(courses)  # every variant on the same courses
         stance = sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.0, x=5.0)
         sim.set_state(np.tile(stance, (n, 1)))
         sim.step(rng.uniform(lo, hi, (n, N_JOINTS)))  # compile
