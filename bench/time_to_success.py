@@ -60,13 +60,7 @@ def train(seed: int, minutes: float, out_dir: Path, ppo_flags, log) -> Path:
 
 def checkpoints(run: Path):
     """[(iteration, wall_s, env steps, path)] of the run's ``iter_*.pt``, by iteration."""
-    rows = {}
-    for line in (run / "metrics.jsonl").read_text().splitlines():
-        try:
-            m = json.loads(line)
-            rows[int(m["iteration"])] = m
-        except (ValueError, KeyError):
-            continue
+    rows = metrics_rows(run)
     out = []
     for p in sorted((run / "checkpoints").glob("iter_*.pt")):
         it = int(p.stem.split("_")[1])
@@ -81,6 +75,34 @@ def at_time(ckpts, seconds: float):
     return done[-1] if done else None
 
 
+def metrics_rows(run: Path) -> dict:
+    """The run's metrics rows by iteration (a torn line skipped)."""
+    rows = {}
+    for line in (run / "metrics.jsonl").read_text().splitlines():
+        try:
+            m = json.loads(line)
+            rows[int(m["iteration"])] = m
+        except (ValueError, KeyError):
+            continue
+    return rows
+
+
+def best_at_time(run: Path, seconds: float):
+    """The run's best checkpoint on its selection courses (``--select-every``) as known by
+    ``seconds`` of wall clock: (iteration, wall_s when chosen, env steps, path), or None."""
+    rows = metrics_rows(run)
+    known = [m for _, m in sorted(rows.items()) if "best_iteration" in m and m["wall_s"] <= seconds]
+    if not known:
+        return None
+    it = int(known[-1]["best_iteration"])
+    return it, float(known[-1]["wall_s"]), int(rows[it]["global_step"]), run / "checkpoints" / f"iter_{it:05d}.pt"
+
+
+def selects(run: Path) -> bool:
+    """Whether the run chose checkpoints on selection courses as it trained."""
+    return any("best_iteration" in m for m in metrics_rows(run).values())
+
+
 def meets(row: dict, goal) -> bool:
     lo, hi = goal
     return all(row[f"{t}_success_rate"] >= lo and row[f"{t}_fall_rate"] <= hi for t in ("rough", "flat"))
@@ -89,14 +111,16 @@ def meets(row: dict, goal) -> bool:
 _ENVS = {}  # (rough, episodes, env config) -> env: built once (a new env compiles its kernels, ~15 s)
 
 
-def evaluate(path: Path, episodes: int, actions: str = "mean") -> dict:
+def evaluate(path: Path, episodes: int, actions: str = "mean", seed_base: int = VALIDATION) -> dict:
     from taichi_quad.rl.evaluate import load_policy
 
-    return evaluate_model(*load_policy(path), episodes, actions)
+    return evaluate_model(*load_policy(path), episodes, actions, seed_base)
 
 
-def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean") -> dict:
-    """A policy's success and fall rates on ``episodes`` rough + ``episodes`` flat validation courses."""
+def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean", seed_base: int = VALIDATION) -> dict:
+    """A policy's success and fall rates on ``episodes`` rough + ``episodes`` flat courses: the
+    validation courses (rough from seed ``VALIDATION``, flat from ``VALIDATION + 1``) unless
+    ``seed_base`` names other ones."""
     from taichi_quad.rl.evaluate import eval_env_config, make_eval_env, run_episodes
 
     row = {}
@@ -104,7 +128,7 @@ def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean") -> di
         key = (rough, episodes, repr(eval_env_config(cfg, rough)))
         if key not in _ENVS:
             _ENVS[key] = make_eval_env(cfg, rough, episodes)
-        r = run_episodes(cfg, model, norm, rough, episodes, VALIDATION + k, env=_ENVS[key], actions=actions)
+        r = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, env=_ENVS[key], actions=actions)
         row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
     return row
 
@@ -200,6 +224,9 @@ def main(argv=None):
     ap.add_argument("--actions", default="mean", choices=["mean", "sample"],
                     help="mean: the deterministic policy (the goals' test); sample: actions drawn as in training "
                          "(to measure how much the deterministic policy loses)")
+    ap.add_argument("--pick", default="auto", choices=["auto", "newest", "best"],
+                    help="which checkpoint a time gets: the newest written by then, or the best on the run's selection "
+                         "courses known by then (runs trained with --select-every); auto: best where the run selected")
     ap.add_argument("--evaluate-only", action="store_true",
                     help="no training: evaluate the runs already in --work (seed<S> folders of an earlier call)")
     args = ap.parse_args(argv)
@@ -236,13 +263,16 @@ def main(argv=None):
                 log(f"seed {seed}: curve iter {it} ({wall:.0f} s): rough {100 * curve[-1]['rough_success_rate']:.0f} %, "
                     f"flat {100 * curve[-1]['flat_success_rate']:.0f} %")
         at = {}
+        pick = args.pick if args.pick != "auto" else ("best" if selects(run) else "newest")
+        if pick == "best" and not selects(run):
+            raise RuntimeError(f"seed {seed}: --pick best, but {run} was trained without --select-every")
         for mins in args.at:
-            c = at_time(ck, 60 * mins)
+            c = at_time(ck, 60 * mins) if pick == "newest" else best_at_time(run, 60 * mins)
             if c is None:
                 at[str(mins)] = dict(met=False)
                 continue
             it, wall, steps, p = c
-            r = dict(iteration=it, wall_s=wall, global_step=steps, checkpoint=str(p.relative_to(ROOT) if p.is_relative_to(ROOT) else p),
+            r = dict(iteration=it, wall_s=wall, global_step=steps, pick=pick, checkpoint=str(p.relative_to(ROOT) if p.is_relative_to(ROOT) else p),
                      **evaluate(p, args.episodes, args.actions))
             r["met"] = meets(r, GOALS[mins]) if mins in GOALS else None
             at[str(mins)] = r

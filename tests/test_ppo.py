@@ -380,3 +380,60 @@ def test_policy_avg_is_a_moving_average_that_evaluation_export_and_resume_use(tm
     assert torch.equal(_params(resumed.model), _params(tr.model))
     with pytest.raises(ValueError, match="policy_avg"):
         ppo.PPOConfig(env_id="Countdown-v0", policy_avg=1.0).validate()
+
+
+def test_selection_keeps_the_best_a_tie_going_to_the_newer(monkeypatch):
+    """The selector's bookkeeping, with scripted evaluation results: the score is the worse of
+    rough and flat success, a tie goes to the newer checkpoint, the state round-trips."""
+    from taichi_quad.rl import evaluate, selection
+
+    script = iter([0.5, 0.6, 0.8, 0.7, 0.9, 0.6, 0.7, 0.75, 0.7, 0.7, 0.2, 0.3])
+    seeds = []
+
+    def fake_run(cfg, model, norm, rough, episodes, seed, env=None, **kw):
+        seeds.append((rough, seed, episodes, env))
+        return dict(success_rate=next(script), fall_rate=0.1)
+
+    monkeypatch.setattr(evaluate, "make_eval_env", lambda cfg, rough, episodes, course="": f"env-{rough}")
+    monkeypatch.setattr(evaluate, "run_episodes", fake_run)
+    cfg = ppo.PPOConfig(select_every=1, select_episodes=7)
+    sel = selection.Selector(cfg)
+    model = ppo.ActorCritic(4, 2, (8,))
+    best = [sel.evaluate(model, None, it)["best_iteration"] for it in range(1, 7)]
+    assert best == [1, 2, 2, 4, 5, 5]  # scores 0.5, 0.7, 0.6, 0.7, 0.7, 0.2
+    assert sel.best == dict(iteration=5, score=0.7, rough_success_rate=0.7, rough_fall_rate=0.1, flat_success_rate=0.7,
+                            flat_fall_rate=0.1)
+    # the same selection courses every time, disjoint from the validation and test seeds
+    assert {s[:3] for s in seeds} == {(True, 2**21, 7), (False, 2**21 + 1, 7)}
+    assert {s[3] for s in seeds} == {"env-True", "env-False"}  # each env built once, then reused
+    other = selection.Selector(cfg)
+    other.load_state_dict(sel.state_dict())
+    assert other.best == sel.best
+    for bad in (dict(select_every=-1), dict(select_every=5, select_episodes=0)):
+        with pytest.raises(ValueError, match="select_"):
+            ppo.PPOConfig(**bad).validate()
+    with pytest.raises(ValueError, match="taichi_quad env"):
+        ppo.PPOConfig(env_id="Countdown-v0", select_every=5).validate()
+
+
+def test_select_every_writes_best_pt_and_leaves_training_unchanged(tmp_path):
+    """With --select-every the run logs the selection results, keeps best.pt (and an iter_
+    checkpoint of that iteration) and resumes the record; the training itself (every logged
+    number) is that of the same run without selection."""
+    kw = dict(env_kw="max_episode_steps=16", checkpoint_every=100)
+    sel = ppo.Trainer(_quad_cfg(tmp_path, "sel", 8 * 8 * 4, select_every=2, select_episodes=2, **kw))
+    sel.train(tmp_path / "sel")
+    plain = ppo.Trainer(_quad_cfg(tmp_path, "plain", 8 * 8 * 4, **kw))
+    plain.train(tmp_path / "plain")
+    rows = [json.loads(l) for l in (tmp_path / "sel" / "metrics.jsonl").read_text().splitlines()]
+    ref = [json.loads(l) for l in (tmp_path / "plain" / "metrics.jsonl").read_text().splitlines()]
+    assert [("select_score" in r) for r in rows] == [False, True, False, True]
+    strip = lambda r: {k: v for k, v in r.items() if not k.startswith(("select_", "best_", "new_best"))}
+    assert len(rows) == len(ref) and all(_same_rows(strip(a), b) for a, b in zip(rows, ref))
+    b = sel.selector.best
+    assert b["iteration"] == rows[-1]["best_iteration"] and b["score"] == max(rows[1]["select_score"], rows[3]["select_score"])
+    ck = tmp_path / "sel" / "checkpoints"
+    assert ppo.load_checkpoint(ck / "best.pt")["iteration"] == b["iteration"]
+    assert (ck / f"iter_{b['iteration']:05d}.pt").is_file()
+    resumed = ppo.Trainer(_quad_cfg(tmp_path, "sel", 8 * 8 * 5, select_every=2, select_episodes=2, resume=str(ck / "last.pt"), **kw))
+    assert resumed.selector.best == b

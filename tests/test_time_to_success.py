@@ -41,3 +41,18 @@ def test_evaluate_only_needs_the_runs(tmp_path, capsys):
     with pytest.raises(SystemExit):
         tts.main(["--evaluate-only", "--seeds", "0", "--work", str(tmp_path)])
     assert "no training run in" in capsys.readouterr().err
+
+
+def test_best_at_a_time_is_the_best_known_by_then(tmp_path):
+    run = tmp_path / "seed0"
+    (run / "checkpoints").mkdir(parents=True)
+    rows = [dict(iteration=i, wall_s=10.0 * i, global_step=1000 * i) for i in range(1, 31)]
+    for i, best in ((10, 10), (20, 10), (30, 30)):  # selection at 10, 20, 30; 20 was no better than 10
+        rows[i - 1].update(select_score=0.9, best_iteration=best)
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert tts.selects(run) and tts.best_at_time(run, 99.0) is None
+    it, wall, steps, p = tts.best_at_time(run, 250.0)
+    assert (it, wall, steps, p.name) == (10, 200.0, 10000, "iter_00010.pt")  # chosen at 200 s
+    assert tts.best_at_time(run, 300.0)[0] == 30
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(dict(iteration=i, wall_s=i, global_step=i)) for i in (1, 2)))
+    assert not tts.selects(run)

@@ -93,6 +93,7 @@ def save_checkpoint(path, trainer) -> Path:
         iteration=trainer.iteration, global_step=trainer.global_step,
         rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
         env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window, wall_s=trainer.wall_s(),
+        selection=trainer.selector.state_dict() if getattr(trainer, "selector", None) is not None else None,
     )
     return _atomic_save(d, Path(path))
 

@@ -74,6 +74,10 @@ class PPOConfig:
     # iteration (Polyak averaging); checkpoints store it as ``model_avg`` and evaluation and
     # export use it (docs/training.md). 0: off, the last weights are the policy
     policy_avg: float = 0.0
+    # > 0: every this many iterations, evaluate the deterministic policy on select_episodes rough +
+    # flat selection courses and keep the best as checkpoints/best.pt (taichi_quad envs; rl/selection.py)
+    select_every: int = 0
+    select_episodes: int = 128
     # io
     run_name: str = ""
     out_dir: str = "runs"
@@ -95,6 +99,11 @@ class PPOConfig:
             raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
         if not 0.0 <= self.policy_avg < 1.0:
             raise ValueError(f"policy_avg: the average's decay per iteration must be in [0, 1), got {self.policy_avg}")
+        if self.select_every < 0 or self.select_episodes < 1:
+            raise ValueError(f"select_every must be >= 0 (0: off) and select_episodes >= 1, got "
+                             f"{self.select_every} and {self.select_episodes}")
+        if self.select_every > 0 and not self.is_taichi_quad:
+            raise ValueError("select_every: checkpoint selection needs a taichi_quad env (its courses)")
         if self.rollout_steps < 1 and self.train_batch < 1:
             raise ValueError("rollout_steps or train_batch must be >= 1")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):

@@ -74,6 +74,11 @@ class Trainer:
         self.global_step = 0
         self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
         self.ep_window = dict(returns=[], lengths=[], success=[], fell=[])
+        self.selector = None
+        if cfg.select_every > 0:
+            from .selection import Selector
+
+            self.selector = Selector(cfg)
         self.obs, _ = self.env.reset(seed=cfg.seed)
         if self.resumed is not None:
             self._restore(self.resumed)
@@ -108,6 +113,8 @@ class Trainer:
             self.env.set_state_dict(d["env_state"])
             self.obs = d["obs"]
         self.ep_window = d["episode_stats"]
+        if self.selector is not None:
+            self.selector.load_state_dict(d.get("selection"))
         rn = d.get("return_norm")
         if self.ret_norm is not None and rn is not None:
             self.ret_norm.load_state_dict(rn["norm"])
@@ -268,6 +275,11 @@ class Trainer:
                 st = self.update(buf)
                 t2 = time.perf_counter()
                 self.iteration += 1
+                sel = {}
+                if self.selector is not None and self.iteration % cfg.select_every == 0:
+                    # before this iteration's row and checkpoints, so that both include the result
+                    # (and its time: wall_s below is when this iteration's best was known)
+                    sel = self.selector.evaluate(self.policy_model, self.norm, self.iteration)
                 w = self.ep_window
                 m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
@@ -275,7 +287,7 @@ class Trainer:
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
                          episode_length=float(np.mean(w["lengths"])) if w["lengths"] else None,
                          success_rate=float(np.mean(w["success"])) if w["success"] else None,
-                         fall_rate=float(np.mean(w["fell"])) if w["fell"] else None, **st, **terms)
+                         fall_rate=float(np.mean(w["fell"])) if w["fell"] else None, **st, **terms, **sel)
                 metrics_f.write(json.dumps(m) + "\n")
                 metrics_f.flush()
                 os.fsync(metrics_f.fileno())
@@ -287,9 +299,12 @@ class Trainer:
                     bar.set_postfix(sps=f"{m['steps_per_s']:.0f}", ret=f"{m['episode_return'] or float('nan'):.1f}",
                                     succ=f"{m['success_rate'] if m['success_rate'] is not None else float('nan'):.2f}")
                 ck = None
-                if self.iteration % cfg.checkpoint_every == 0:
+                new_best = sel.get("new_best", False)
+                if self.iteration % cfg.checkpoint_every == 0 or new_best:  # a best always has its iter_ file
                     save_checkpoint(ckpt_dir / f"iter_{self.iteration:05d}.pt", self)
                     ck = save_checkpoint(ckpt_dir / "last.pt", self)
+                if new_best:
+                    save_checkpoint(ckpt_dir / "best.pt", self)
                 if callback is not None:
                     callback(self, m, ck)
         finally:
@@ -303,6 +318,11 @@ class Trainer:
         msg = "interrupted: " if interrupted["flag"] else ""
         print(f"{msg}{self.iteration} iterations, {self.global_step} env steps in {time.time() - t_start:.0f} s; "
               f"checkpoint {ckpt_dir / 'last.pt'}")
+        if self.selector is not None and self.selector.best is not None:
+            b = self.selector.best
+            print(f"best on the selection courses: iteration {b['iteration']} ({100 * b['rough_success_rate']:.1f} % "
+                  f"rough, {100 * b['flat_success_rate']:.1f} % flat of {self.selector.episodes} each): "
+                  f"{ckpt_dir / 'best.pt'}")
         return ckpt_dir / "last.pt"
 
 

@@ -1,0 +1,106 @@
+"""Would choosing a run's checkpoint on courses of its own steady the policy a user gets?
+
+For each seed of a bench/time_to_success.py run folder: every ``--every``-th checkpoint is
+evaluated (deterministic policy) on ``--select-episodes`` rough + as many flat **selection**
+courses (seeds 2**21 and 2**21 + 1: disjoint from training, from the validation courses the goals
+are measured on, 2**20 + 1000, and from the test courses, 2**20). At each ``--at`` time the
+checkpoint with the best selection score among those written by then (the worse of rough and
+flat success; a tie goes to the newer) is evaluated on 500 + 500 validation courses, against the
+speed issue's goals, as time_to_success.py evaluates the newest checkpoint.
+
+    python bench/checkpoint_selection.py --work runs/time_to_success --seeds 0 1 2
+
+This is offline: the training runs did not spend time on the selection evaluations. The output
+says what one selection evaluation cost here (``select_s``), so that its share of a training
+run's wall clock can be judged.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import time_to_success as tts  # noqa: E402
+
+SELECTION = 2**21
+
+
+def score(row: dict) -> float:
+    """The selection score: the worse of the rough and flat success rates."""
+    return min(row["rough_success_rate"], row["flat_success_rate"])
+
+
+def pick(evaluated, seconds: float):
+    """The best-scoring of the ``evaluated`` checkpoints [(iteration, wall_s, steps, path, row)]
+    written by ``seconds``; a tie goes to the newer one. None if none was written by then."""
+    done = [e for e in evaluated if e[1] <= seconds]
+    if not done:
+        return None
+    return max(reversed(done), key=lambda e: score(e[4]))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", required=True, help="a bench/time_to_success.py --work folder (seed<S>/ runs)")
+    ap.add_argument("--seeds", type=int, nargs="+", required=True)
+    ap.add_argument("--every", type=int, default=2, help="evaluate every k-th checkpoint for the selection")
+    ap.add_argument("--select-episodes", type=int, default=128, help="selection courses per terrain")
+    ap.add_argument("--episodes", type=int, default=500, help="validation courses per terrain for the pick")
+    ap.add_argument("--at", type=float, nargs="+", default=[2.5, 5.0], help="minutes")
+    ap.add_argument("--validate-all", action="store_true",
+                    help="also evaluate every selection-evaluated checkpoint on the validation courses (to compare "
+                         "selection rules offline: validation_all in the output)")
+    ap.add_argument("--out", default="", help="result JSON (default: print only)")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
+    args = ap.parse_args(argv)
+    if args.every < 1 or args.select_episodes < 1 or args.episodes < 1:
+        ap.error("--every, --select-episodes and --episodes must be >= 1")
+    import taichi_quad as tq
+    from taichi_quad.provenance import provenance
+
+    tq.init(args.arch)
+    out = dict(provenance(), argv=" ".join(sys.argv[1:] if argv is None else argv), selection_seed_base=SELECTION,
+               validation_seed_base=tts.VALIDATION, goals={str(k): v for k, v in tts.GOALS.items()}, seeds={})
+    select_s = []
+    for seed in args.seeds:
+        ckpts = tts.checkpoints(Path(args.work) / f"seed{seed}")
+        if not ckpts:
+            ap.error(f"seed {seed}: no checkpoints in {args.work}/seed{seed}")
+        evaluated, validation_all = [], []
+        for it, wall, steps, p in ckpts[args.every - 1::args.every]:
+            t0 = time.time()
+            row = tts.evaluate(p, args.select_episodes, seed_base=SELECTION)
+            select_s.append(time.time() - t0)
+            evaluated.append((it, wall, steps, p, row))
+            msg = (f"seed {seed}: iter {it} ({wall:.0f} s): selection {100 * row['rough_success_rate']:.1f} / "
+                   f"{100 * row['flat_success_rate']:.1f} % ({select_s[-1]:.1f} s)")
+            if args.validate_all:
+                v = tts.evaluate(p, args.episodes)
+                validation_all.append(dict(iteration=it, wall_s=wall, **v))
+                msg += f"; validation {100 * v['rough_success_rate']:.1f} / {100 * v['flat_success_rate']:.1f} %"
+            print(msg, flush=True)
+        per = dict(selection=[dict(iteration=e[0], wall_s=e[1], **e[4]) for e in evaluated], at={})
+        if args.validate_all:
+            per["validation_all"] = validation_all
+        for mins in args.at:
+            e = pick(evaluated, 60 * mins)
+            if e is None:
+                continue
+            row = dict(iteration=e[0], wall_s=e[1], global_step=e[2], selection_score=score(e[4]),
+                       **tts.evaluate(e[3], args.episodes))
+            row["met"] = tts.meets(row, tts.GOALS[mins]) if mins in tts.GOALS else None
+            per["at"][str(mins)] = row
+            print(f"seed {seed}: at {mins:g} min picked iter {e[0]}: validation {100 * row['rough_success_rate']:.1f} / "
+                  f"{100 * row['flat_success_rate']:.1f} %, falls {100 * row['rough_fall_rate']:.1f} / "
+                  f"{100 * row['flat_fall_rate']:.1f} %; goal met: {row['met']}", flush=True)
+        out["seeds"][str(seed)] = per
+    out["select_s"] = dict(median=sorted(select_s)[len(select_s) // 2], n=len(select_s))
+    out["summary"] = tts.summarise(out["seeds"], args.at)
+    print(json.dumps(out["summary"]), f"one selection evaluation: {out['select_s']['median']:.1f} s (median)")
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
