@@ -13,6 +13,14 @@ speed issue's goals, as time_to_success.py evaluates the newest checkpoint.
 This is offline: the training runs did not spend time on the selection evaluations. The output
 says what one selection evaluation cost here (``select_s``), so that its share of a training
 run's wall clock can be judged.
+
+With ``--validate-all`` every selection-evaluated checkpoint is also evaluated on the validation
+courses; ``--replay`` then compares selection rules on that output without evaluating anything:
+at each time, the newest of those checkpoints against the best on the selection courses, with
+each selection evaluation charged ``--overhead-s`` seconds of the training's wall clock (a run
+that selects while it trains reaches each checkpoint that much later per evaluation before it):
+
+    python bench/checkpoint_selection.py --replay bench/results/checkpoint_selection_h128.json --overhead-s 5.2
 """
 import argparse
 import json
@@ -40,10 +48,44 @@ def pick(evaluated, seconds: float):
     return max(reversed(done), key=lambda e: score(e[4]))
 
 
+def replay(path: Path, overhead_s: float, at_minutes):
+    """Rules compared on a ``--validate-all`` output (see the module doc); prints a table, returns its rows."""
+    res = json.loads(Path(path).read_text())
+    out = []
+    for mins in at_minutes:
+        goal = tts.GOALS.get(mins)
+        for rule in ("newest", "best"):
+            picks, worse, met = {}, [], 0
+            for seed, per in res["seeds"].items():
+                if "validation_all" not in per:
+                    raise SystemExit(f"{path}: seed {seed} has no validation_all (run with --validate-all)")
+                val = {v["iteration"]: v for v in per["validation_all"]}
+                charge = 0.0 if rule == "newest" else overhead_s
+                done = [(e["iteration"], e["wall_s"] + charge * (k + 1), None, None, e)
+                        for k, e in enumerate(per["selection"])]
+                done = [e for e in done if e[1] <= 60 * mins]
+                if not done:
+                    continue
+                it = done[-1][0] if rule == "newest" else pick(done, 60 * mins)[0]
+                v = val[it]
+                picks[seed] = it
+                worse.append(score(v))
+                met += bool(goal and tts.meets(v, goal))
+            row = dict(minutes=mins, rule=rule, overhead_s=0.0 if rule == "newest" else overhead_s, seeds=len(worse),
+                       met=met, median=sorted(worse)[len(worse) // 2] if worse else None,
+                       worst=min(worse) if worse else None, mean=sum(worse) / len(worse) if worse else None, picks=picks)
+            out.append(row)
+            print(f"{mins:g} min, {rule:6s}: goal met on {met} of {len(worse)} seeds; worse terrain's success: worst "
+                  f"{100 * row['worst']:.1f} %, mean {100 * row['mean']:.1f} %; iterations {picks}")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--work", required=True, help="a bench/time_to_success.py --work folder (seed<S>/ runs)")
-    ap.add_argument("--seeds", type=int, nargs="+", required=True)
+    ap.add_argument("--replay", default="", help="a --validate-all output JSON: compare rules on it, evaluate nothing")
+    ap.add_argument("--overhead-s", type=float, default=0.0, help="with --replay: seconds per selection evaluation")
+    ap.add_argument("--work", help="a bench/time_to_success.py --work folder (seed<S>/ runs)")
+    ap.add_argument("--seeds", type=int, nargs="+")
     ap.add_argument("--every", type=int, default=2, help="evaluate every k-th checkpoint for the selection")
     ap.add_argument("--select-episodes", type=int, default=128, help="selection courses per terrain")
     ap.add_argument("--episodes", type=int, default=500, help="validation courses per terrain for the pick")
@@ -54,6 +96,13 @@ def main(argv=None):
     ap.add_argument("--out", default="", help="result JSON (default: print only)")
     ap.add_argument("--arch", default="cpu", choices=["cpu", "gpu"])
     args = ap.parse_args(argv)
+    if args.replay:
+        if args.overhead_s < 0:
+            ap.error("--overhead-s must be >= 0")
+        replay(Path(args.replay), args.overhead_s, args.at)
+        return
+    if not args.work or not args.seeds:
+        ap.error("--work and --seeds are required (or --replay)")
     if args.every < 1 or args.select_episodes < 1 or args.episodes < 1:
         ap.error("--every, --select-episodes and --episodes must be >= 1")
     import taichi_quad as tq

@@ -98,6 +98,20 @@ def best_at_time(run: Path, seconds: float):
     return it, float(known[-1]["wall_s"]), int(rows[it]["global_step"]), run / "checkpoints" / f"iter_{it:05d}.pt"
 
 
+def at_time_unselected(run: Path, ckpts, seconds: float):
+    """For a run that selected (``--select-every``): the newest checkpoint the same training
+    would have written by ``seconds`` without the selection evaluations, i.e. by the run's
+    wall clock less the seconds its evaluations took so far (``select_s``).  The training is the
+    same number for number with and without them, so this is the paired comparison."""
+    rows = metrics_rows(run)
+    spent, cum = 0.0, {}
+    for it in sorted(rows):
+        spent += float(rows[it].get("select_s") or 0.0)
+        cum[it] = spent
+    done = [(it, wall - cum.get(it, 0.0), steps, p) for it, wall, steps, p in ckpts if wall - cum.get(it, 0.0) <= seconds]
+    return done[-1] if done else None
+
+
 def selects(run: Path) -> bool:
     """Whether the run chose checkpoints on selection courses as it trained."""
     return any("best_iteration" in m for m in metrics_rows(run).values())
@@ -224,9 +238,11 @@ def main(argv=None):
     ap.add_argument("--actions", default="mean", choices=["mean", "sample"],
                     help="mean: the deterministic policy (the goals' test); sample: actions drawn as in training "
                          "(to measure how much the deterministic policy loses)")
-    ap.add_argument("--pick", default="auto", choices=["auto", "newest", "best"],
+    ap.add_argument("--pick", default="auto", choices=["auto", "newest", "best", "newest-unselected"],
                     help="which checkpoint a time gets: the newest written by then, or the best on the run's selection "
-                         "courses known by then (runs trained with --select-every); auto: best where the run selected")
+                         "courses known by then (runs trained with --select-every); auto: best where the run selected; "
+                         "newest-unselected: the newest by the run's wall clock less its selection time (what the same "
+                         "training would have had without selecting)")
     ap.add_argument("--evaluate-only", action="store_true",
                     help="no training: evaluate the runs already in --work (seed<S> folders of an earlier call)")
     args = ap.parse_args(argv)
@@ -264,10 +280,11 @@ def main(argv=None):
                     f"flat {100 * curve[-1]['flat_success_rate']:.0f} %")
         at = {}
         pick = args.pick if args.pick != "auto" else ("best" if selects(run) else "newest")
-        if pick == "best" and not selects(run):
-            raise RuntimeError(f"seed {seed}: --pick best, but {run} was trained without --select-every")
+        if pick in ("best", "newest-unselected") and not selects(run):
+            raise RuntimeError(f"seed {seed}: --pick {pick}, but {run} was trained without --select-every")
         for mins in args.at:
-            c = at_time(ck, 60 * mins) if pick == "newest" else best_at_time(run, 60 * mins)
+            c = {"newest": lambda: at_time(ck, 60 * mins), "best": lambda: best_at_time(run, 60 * mins),
+                 "newest-unselected": lambda: at_time_unselected(run, ck, 60 * mins)}[pick]()
             if c is None:
                 at[str(mins)] = dict(met=False)
                 continue

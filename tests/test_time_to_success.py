@@ -56,3 +56,39 @@ def test_best_at_a_time_is_the_best_known_by_then(tmp_path):
     assert tts.best_at_time(run, 300.0)[0] == 30
     (run / "metrics.jsonl").write_text("\n".join(json.dumps(dict(iteration=i, wall_s=i, global_step=i)) for i in (1, 2)))
     assert not tts.selects(run)
+
+
+def test_selection_replay_charges_the_evaluations_and_picks_the_best(tmp_path):
+    spec = importlib.util.spec_from_file_location("cs", ROOT / "bench" / "checkpoint_selection.py")
+    cs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cs)
+
+    def row(s, f=0.01):
+        return dict(rough_success_rate=s, flat_success_rate=s + 0.01, rough_fall_rate=f, flat_fall_rate=f)
+
+    sel = [dict(iteration=50 * k, wall_s=30.0 * k, **row(s)) for k, s in ((1, 0.5), (2, 0.95), (3, 0.8), (4, 0.95))]
+    val = [dict(iteration=50 * k, wall_s=30.0 * k, **row(s)) for k, s in ((1, 0.4), (2, 0.92), (3, 0.7), (4, 0.91))]
+    res = dict(seeds={"0": dict(selection=sel, validation_all=val)})
+    (tmp_path / "r.json").write_text(json.dumps(res))
+    # by 2 min (120 s): without charge the newest is iteration 200, the best 200 (a tie goes to the newer)
+    rows = {(r["rule"]): r for r in cs.replay(tmp_path / "r.json", 0.0, [2.0])}
+    assert rows["newest"]["picks"] == {"0": 200} and rows["best"]["picks"] == {"0": 200}
+    # charged 10 s per evaluation, iteration 200 is known only at 160 s: the best by then is 100
+    rows = {(r["rule"]): r for r in cs.replay(tmp_path / "r.json", 10.0, [2.0])}
+    assert rows["best"]["picks"] == {"0": 100} and rows["newest"]["picks"] == {"0": 200}
+    assert rows["best"]["worst"] == 0.92 and rows["newest"]["worst"] == 0.91
+
+
+def test_newest_unselected_takes_the_selection_time_off_the_clock(tmp_path):
+    run = tmp_path / "seed0"
+    (run / "checkpoints").mkdir(parents=True)
+    rows = [dict(iteration=i, wall_s=10.0 * i, global_step=1000 * i) for i in range(1, 31)]
+    rows[9].update(select_s=25.0, best_iteration=10)  # iteration 10's row includes a 25 s evaluation
+    rows[19].update(select_s=15.0, best_iteration=20)
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    for i in (10, 20, 30):
+        (run / "checkpoints" / f"iter_{i:05d}.pt").write_bytes(b"")
+    ck = tts.checkpoints(run)
+    # without the evaluations iteration 20 would have been written at 200 - 40 = 160 s, 30 at 260 s
+    assert tts.at_time(ck, 170.0)[0] == 10 and tts.at_time_unselected(run, ck, 170.0)[:2] == (20, 160.0)
+    assert tts.at_time_unselected(run, ck, 260.0)[0] == 30 and tts.at_time_unselected(run, ck, 74.0) is None
