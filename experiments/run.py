@@ -26,7 +26,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from taichi_quad.experiments import EXPERIMENTS, STEPS
+from taichi_quad.experiments import EXPERIMENTS, flags
 from taichi_quad.provenance import git_commit, machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,9 +36,9 @@ CSV_KEYS = ["iteration", "global_step", "wall_s", "episode_return", "episode_len
 
 
 def commands(name: str):
-    flags = EXPERIMENTS[name][1]
-    steps = "" if "--total-steps" in flags else f" --total-steps {STEPS}"
-    train = f"python rl/ppo.py --envs 512{steps} {flags} --run-name {name} --progress false"
+    # the same flags as a sweep's trial: the experiment's own, its step budget, the networks its
+    # results were trained with (HIDDEN) and no checkpoint selection (SELECT)
+    train = f"python rl/ppo.py --envs 512 {shlex.join(flags(name))} --run-name {name} --progress false"
     ev = f"python rl/evaluate.py runs/{name}/checkpoints/last.pt --out experiments/{name}/eval.json"
     return train, ev
 

@@ -11,6 +11,10 @@ STEPS = 6_000_000
 # --hidden get these, so the committed tables stay reproducible.
 HIDDEN = "--hidden 256 256"
 
+# Nor do they choose checkpoints on selection courses while training (the default since the speed
+# issue): their trials evaluate the final policy, as the committed tables did, at the same cost.
+SELECT = "--select-every 0"
+
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
     "baseline": ("baseline, [2,0]", "--reward baseline", (0, 0), None),
@@ -70,6 +74,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
     if "--hidden" not in args and "--preset" not in args:
         args += shlex.split(HIDDEN)
+    if "--select-every" not in args:
+        args += shlex.split(SELECT)
     if seed is not None:
         args += ["--seed", str(int(seed))]
     return args

@@ -437,3 +437,15 @@ def test_select_every_writes_best_pt_and_leaves_training_unchanged(tmp_path):
     assert (ck / f"iter_{b['iteration']:05d}.pt").is_file()
     resumed = ppo.Trainer(_quad_cfg(tmp_path, "sel", 8 * 8 * 5, select_every=2, select_episodes=2, resume=str(ck / "last.pt"), **kw))
     assert resumed.selector.best == b
+
+
+def test_default_command_selects_checkpoints_and_experiments_do_not():
+    from taichi_quad.experiments import flags
+
+    assert ppo.parse_config([]).select_every == 50  # python rl/ppo.py --envs 512
+    assert ppo.parse_config(["--course", "challenging"]).select_every == 50
+    assert ppo.parse_config(["--select-every", "0"]).select_every == 0
+    assert ppo.parse_config(["--env-id", "Countdown-v0"]).select_every == 0  # no courses to select on
+    assert ppo.parse_config(["--preset", "paper"]).select_every == 0
+    for name in ("exp5_drs", "drs_long", "exp5_paper_preset"):  # their trials evaluate the final policy, as before
+        assert ppo.parse_config(flags(name)).select_every == 0

@@ -15,7 +15,9 @@ Presets:
 * ``parallel``: legged_gym / rsl_rl style for many envs: separate policy and value MLPs
   [128, 128] tanh, 24 steps per env, 4 minibatches, 5 epochs, clip 0.2, lr 1e-3 adapted after
   every minibatch toward KL 0.01, a free (state-independent) log-std starting at -1 (std 0.37),
-  entropy coefficient 0.001, advantages normalised, grad-norm clip 1, 6.14 M steps.
+  entropy coefficient 0.001, advantages normalised, grad-norm clip 1, 6.14 M steps; on
+  taichi_quad envs the checkpoint is chosen on selection courses every 50 iterations
+  (``select_every``, ``checkpoints/best.pt``; :mod:`~taichi_quad.rl.selection`).
 """
 import argparse
 import math
@@ -140,7 +142,8 @@ class PPOConfig:
 
 
 PRESETS = {
-    "parallel": dict(),
+    # select_every: only for taichi_quad envs (preset_config), whose courses it evaluates on
+    "parallel": dict(select_every=50),
     "paper": dict(
         train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
         lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
@@ -153,7 +156,10 @@ def preset_config(preset: str = "parallel", **overrides) -> PPOConfig:
     """The preset's values, then ``overrides``."""
     if preset not in PRESETS:
         raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
-    return PPOConfig(**{**PRESETS[preset], **overrides, "preset": preset})
+    kw = {**PRESETS[preset], **overrides, "preset": preset}
+    if "select_every" not in overrides and not str(kw.get("env_id", PPOConfig.env_id)).startswith(TAICHI_QUAD_ENV_PREFIX):
+        kw["select_every"] = 0  # checkpoint selection evaluates on taichi_quad courses; other envs have none
+    return PPOConfig(**kw)
 
 
 def parse_config(argv=None, description: str = "") -> PPOConfig:
