@@ -9,6 +9,7 @@
 * :mod:`~taichi_quad.rl.checkpoint`: checkpoints (exact resume) and exported policies;
 * :mod:`~taichi_quad.rl.export`: deployment export (ONNX, TorchScript), normaliser folded in;
 * :mod:`~taichi_quad.rl.evaluate`: deterministic evaluation on fresh courses;
+* :mod:`~taichi_quad.rl.selection`: choosing the checkpoint on selection courses while training;
 * :mod:`~taichi_quad.rl.env`: building the env a config names.
 
 The trainer depends on the env only through the Gymnasium vector API, plus

@@ -3,7 +3,8 @@
 
 A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
 ``metrics.jsonl`` (one line per iteration), TensorBoard event files and ``checkpoints/``
-(every ``--checkpoint-every`` iterations, at the end and on Ctrl-C).  Observation
+(every ``--checkpoint-every`` iterations, at the end and on Ctrl-C; with ``--select-every``,
+``best.pt``: the best on the selection courses, :mod:`~taichi_quad.rl.selection`).  Observation
 normalisation uses running statistics (saved in checkpoints); truncated episodes are
 bootstrapped from V(final_obs).
 """
