@@ -31,12 +31,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import time_to_success as tts  # noqa: E402
 
-SELECTION = 2**21
-
-
-def score(row: dict) -> float:
-    """The selection score: the worse of the rough and flat success rates."""
-    return min(row["rough_success_rate"], row["flat_success_rate"])
+from taichi_quad.rl.selection import SELECTION_SEED_BASE as SELECTION, score  # noqa: E402  (what training uses)
 
 
 def pick(evaluated, seconds: float):

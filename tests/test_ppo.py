@@ -437,6 +437,10 @@ def test_select_every_writes_best_pt_and_leaves_training_unchanged(tmp_path):
     assert (ck / f"iter_{b['iteration']:05d}.pt").is_file()
     resumed = ppo.Trainer(_quad_cfg(tmp_path, "sel", 8 * 8 * 5, select_every=2, select_episodes=2, resume=str(ck / "last.pt"), **kw))
     assert resumed.selector.best == b
+    # a run without selection (e.g. from before it was the default) resumes with it, from no best
+    later = ppo.Trainer(_quad_cfg(tmp_path, "plain", 8 * 8 * 5, select_every=2, select_episodes=2,
+                                  resume=str(tmp_path / "plain" / "checkpoints" / "last.pt"), **kw))
+    assert later.selector.best is None and later.iteration == 4
 
 
 def test_default_command_selects_checkpoints_and_experiments_do_not():

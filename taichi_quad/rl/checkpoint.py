@@ -20,7 +20,10 @@ from .config import PPOConfig
 
 CKPT_VERSION = 1
 # fields that may differ between a checkpoint and the run that resumes it
-RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir"}
+# (checkpoint selection does not change the training: a run from before it, or without it, may
+# resume with it, and the other way round)
+RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir", "select_every",
+                     "select_episodes"}
 
 
 def _atomic_save(obj, path: Path) -> Path:
