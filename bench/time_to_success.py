@@ -122,7 +122,7 @@ def meets(row: dict, goal) -> bool:
     return all(row[f"{t}_success_rate"] >= lo and row[f"{t}_fall_rate"] <= hi for t in ("rough", "flat"))
 
 
-_ENVS = {}  # (rough, episodes, env config) -> env: built once (a new env compiles its kernels, ~15 s)
+_ENVS = {}  # (episodes, env config) -> run_terrains' envs: built once (a new env compiles its kernels, ~15 s)
 
 
 def evaluate(path: Path, episodes: int, actions: str = "mean", seed_base: int = VALIDATION) -> dict:
@@ -135,16 +135,11 @@ def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean", seed_
     """A policy's success and fall rates on ``episodes`` rough + ``episodes`` flat courses: the
     validation courses (rough from seed ``VALIDATION``, flat from ``VALIDATION + 1``) unless
     ``seed_base`` names other ones."""
-    from taichi_quad.rl.evaluate import eval_env_config, make_eval_env, run_episodes
+    from taichi_quad.rl.evaluate import eval_env_config, run_terrains
 
-    row = {}
-    for k, (name, rough) in enumerate((("rough", True), ("flat", False))):
-        key = (rough, episodes, repr(eval_env_config(cfg, rough)))
-        if key not in _ENVS:
-            _ENVS[key] = make_eval_env(cfg, rough, episodes)
-        r = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, env=_ENVS[key], actions=actions)
-        row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
-    return row
+    envs = _ENVS.setdefault((episodes, repr(eval_env_config(cfg, True)), repr(eval_env_config(cfg, False))), {})
+    res = run_terrains(cfg, model, norm, episodes, seed_base, envs=envs, actions=actions)
+    return {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in ("success_rate", "fall_rate")}
 
 
 def summarise(per_seed: dict, at_minutes) -> dict:

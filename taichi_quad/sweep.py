@@ -68,7 +68,7 @@ def trial(config: dict) -> None:
 
     import taichi_quad as tq
     from taichi_quad.rl.config import parse_config
-    from taichi_quad.rl.evaluate import run_episodes
+    from taichi_quad.rl.evaluate import run_terrains
     from taichi_quad.rl.runner import Trainer
 
     ctx = tune.get_context()
@@ -116,9 +116,7 @@ def trial(config: dict) -> None:
         shutil.copy(run_dir / f, trial_dir / f)
     ev = dict(checkpoint=str(last), seed_base=int(config.get("eval_seed_base")))
     n_ep = int(config.get("eval_episodes", 500))
-    for k, rough in enumerate((True, False)):
-        ev["rough" if rough else "flat"] = run_episodes(trainer.cfg, trainer.policy_model, trainer.norm, rough, n_ep,
-                                                        ev["seed_base"] + k)
+    ev.update(run_terrains(trainer.cfg, trainer.policy_model, trainer.norm, n_ep, ev["seed_base"]))
     (trial_dir / "eval.json").write_text(json.dumps(ev, indent=1))
     final = dict(done_training=1, iteration=trainer.iteration, global_step=trainer.global_step,
                  train_wall_s=trainer.wall_s(), trial_wall_s=time.time() - t_start)

@@ -125,6 +125,24 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
                 mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
 
 
+def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = "", envs=None,
+                 actions: str = "mean") -> dict:
+    """:func:`run_episodes` on ``episodes`` rough courses from seed ``seed_base`` and as many flat
+    ones from ``seed_base + 1``: {"rough": result, "flat": result}.  ``envs``: a dict that keeps
+    the two envs (keyed by ``rough``) for later calls with the same arguments (building one
+    compiles its kernels); None builds them for this call only."""
+    out = {}
+    for k, rough in enumerate((True, False)):
+        env = None
+        if envs is not None:
+            if rough not in envs:
+                envs[rough] = make_eval_env(cfg, rough, episodes, course)
+            env = envs[rough]
+        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, course=course,
+                                                         env=env, actions=actions)
+    return out
+
+
 def main(argv=None, description: str = ""):
     ap = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint")
@@ -151,9 +169,7 @@ def main(argv=None, description: str = ""):
         course_config(args.course)  # a clear error for an unknown name
     out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name,
                actions=args.actions)
-    for k, rough in enumerate((True, False)):
-        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k,
-                                                         course=args.course, actions=args.actions)
+    out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course, actions=args.actions))
     print(json.dumps(out, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))

@@ -46,21 +46,16 @@ class Selector:
     def evaluate(self, model, norm, iteration: int) -> dict:
         """Evaluate ``model`` (with the observation normaliser ``norm``) on the selection courses;
         returns the row for the metrics log, ``new_best`` saying whether it is the best so far."""
-        from .evaluate import make_eval_env, run_episodes
+        from .evaluate import run_terrains
 
         t0 = time.perf_counter()
-        row = {}
         was_training = model.training
         model.eval()
         try:
-            for k, (name, rough) in enumerate((("rough", True), ("flat", False))):
-                if rough not in self._envs:
-                    self._envs[rough] = make_eval_env(self.cfg, rough, self.episodes)
-                r = run_episodes(self.cfg, model, norm, rough, self.episodes, SELECTION_SEED_BASE + k,
-                                 env=self._envs[rough])
-                row[f"{name}_success_rate"], row[f"{name}_fall_rate"] = r["success_rate"], r["fall_rate"]
+            res = run_terrains(self.cfg, model, norm, self.episodes, SELECTION_SEED_BASE, envs=self._envs)
         finally:
             model.train(was_training)
+        row = {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in ("success_rate", "fall_rate")}
         s = score(row)
         if not np.isfinite(s):
             raise FloatingPointError(f"selection score at iteration {iteration} is {s}")
