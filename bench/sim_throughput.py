@@ -8,7 +8,10 @@ onto a fresh random course (from a CoursePool) in the standing pose.  Timing sta
 counts, and, in the same run, gymnasium's BipedalWalker-v3 (Box2D, the engine the paper
 modified) stepping one env with random actions.
 
-    python bench/sim_throughput.py [--arch cpu|gpu] [--envs 1 64 512 4096] [--out FILE]
+    python bench/sim_throughput.py [--arch cpu|gpu] [--envs 1 64 512 4096] [--substeps S] [--out FILE]
+
+``--substeps`` sets ``ModelConfig.substeps`` (physics substeps per 10 ms PD tick; default: the
+config's).
 
 Writes JSON (default bench/results/sim_throughput_<arch>.json) and prints a Markdown table.
 """
@@ -118,13 +121,20 @@ def main():
     ap.add_argument("--rays", type=int, nargs="+", default=[10, 20, 40, 80])
     ap.add_argument("--lidar-envs", type=int, default=4096)
     ap.add_argument("--seconds", type=float, default=4.0, help="measuring time per env count")
+    ap.add_argument("--substeps", type=int, default=None, help="physics substeps per PD tick (default: the config's)")
     args = ap.parse_args()
+    try:
+        cfg = tq.ModelConfig() if args.substeps is None else tq.ModelConfig(substeps=args.substeps)
+    except ValueError as exc:
+        ap.error(f"--substeps: {exc}")
     res = bench_start(args)
     rng = np.random.default_rng(0)
-    res["config"] = "dt 1 ms, PD 100 Hz, policy 25 Hz (40 substeps/step), 20 LiDAR rays, float32"
+    res["config"] = (f"dt {cfg.dt * 1e3:.3g} ms, PD {1 / cfg.pd_dt:.0f} Hz, policy {1 / cfg.step_dt:.0f} Hz "
+                     f"({cfg.ticks_per_step * cfg.substeps} substeps/step), 20 LiDAR rays, float32")
+    res["substeps"] = cfg.substeps
     res["sim"] = []
     for n in args.envs:
-        r = bench_sim(n, args.seconds, rng)
+        r = bench_sim(n, args.seconds, rng, cfg=cfg)
         res["sim"].append(r)
         print(f"N={n:6d}: {r['policy_steps_per_s']:10.0f} policy steps/s ({r['substeps_per_s'] / 1e6:.2f} M substeps/s), "
               f"physics only {r['physics_only_policy_steps_per_s']:.0f}, resets/step {r['reset_fraction_per_step']:.4f}",

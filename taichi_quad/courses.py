@@ -153,18 +153,37 @@ class CoursePool:
         self.level = level
         self._batch = None
         self._next = 0
+        self._tables = {}  # TerrainField.table_key() -> tables of the current batch
 
     def take(self, k: int) -> TerrainBatch:
+        """The next ``k`` fresh courses."""
+        parts = [batch.rows(sel) for batch, sel in self.take_parts(k)]
+        return parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
+
+    def take_parts(self, k: int):
+        """The next ``k`` fresh courses as (pool batch, slice) pieces (more than one where a
+        new batch had to be generated).  The pool batches are the pool's own: read, not write."""
         parts = []
         while k > 0:
             if self._batch is None or self._next >= self._batch.n:
                 self._batch = generate_courses(max(self.size, k), self.rng, self.cfg, level=self.level)
                 self._next = 0
+                self._tables = {}
             m = min(k, self._batch.n - self._next)
-            parts.append(self._batch.rows(slice(self._next, self._next + m)))
+            parts.append((self._batch, slice(self._next, self._next + m)))
             self._next += m
             k -= m
-        return parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
+        return parts
+
+    def tables(self, field, batch: TerrainBatch) -> list:
+        """``field.tables(batch)`` for the pool's current batch, computed once per batch and
+        field layout (:meth:`TerrainField.table_key`); any other batch is computed afresh."""
+        if batch is not self._batch:
+            return field.tables(batch)
+        key = field.table_key()
+        if key not in self._tables:
+            self._tables[key] = field.tables(batch)
+        return self._tables[key]
 
 
 # The named presets.  ``challenging``: see docs/challenging.md for the calibration.

@@ -248,7 +248,7 @@ class Simulator:
         :class:`CoursePool` (pre-generated fresh courses, cheaper for frequent small resets)."""
         ids = self._ids(env_ids)
         if isinstance(source, CoursePool):
-            batch = source.take(len(ids))
+            return self.terrain.write_from_pool(ids, source) if len(ids) else source.take(0)
         else:
             batch = generate_courses(len(ids), source, course if course is not None else CourseConfig())
         self.set_terrain(batch, ids)

@@ -53,12 +53,37 @@ class TerrainField:
 
     def write(self, env_ids: np.ndarray, batch: TerrainBatch):
         """Write ``batch`` (one row per id) into the envs ``env_ids``."""
+        if batch.n != len(env_ids):
+            raise ValueError(f"set_terrain: {batch.n} terrains for {len(env_ids)} env ids")
+        self._upload(env_ids, self.tables(batch))
+
+    def write_from_pool(self, env_ids: np.ndarray, pool) -> TerrainBatch:
+        """Write fresh courses from a :class:`~taichi_quad.courses.CoursePool` into the envs
+        ``env_ids`` and return them.  The same as ``write(env_ids, pool.take(len(env_ids)))``,
+        but the derived tables (height bounds, corners) come from one
+        computation per pool batch, kept by the pool, instead of one per reset."""
+        env_ids = np.asarray(env_ids)
+        parts = pool.take_parts(len(env_ids))
+        start = 0
+        for parent, sel in parts:
+            m = sel.stop - sel.start
+            self._upload(env_ids[start:start + m], [t[sel] for t in pool.tables(self, parent)])
+            start += m
+        return TerrainBatch.concat([parent.rows(sel) for parent, sel in parts]) if len(parts) > 1 else \
+            parts[0][0].rows(parts[0][1])
+
+    def table_key(self):
+        """What the derived tables depend on besides the terrain: capacities, height-bound
+        width, float type."""
+        return (self.n_samples, self.max_boxes, self.max_gaps, self.bound_halfwidth, str(self.h.dtype))
+
+    def tables(self, batch: TerrainBatch) -> list:
+        """The arrays :meth:`write` uploads for ``batch``, one row per terrain: padded
+        heights, x0, dx, boxes, counts, gaps, counts, end, height bounds, corners, counts."""
         err = self.capacity_error(batch)
         if err:
             raise ValueError(f"set_terrain: {err}")
-        n = len(env_ids)
-        if batch.n != n:
-            raise ValueError(f"set_terrain: {batch.n} terrains for {n} env ids")
+        n = batch.n
         h = np.empty((n, self.n_samples))
         h[:, : batch.heights.shape[1]] = batch.heights
         h[:, batch.heights.shape[1]:] = batch.heights[:, -1:]
@@ -72,11 +97,13 @@ class TerrainField:
         corners, n_corners = terrain_corners(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64),
                                              boxes, batch.n_boxes, gaps, batch.n_gaps)
         f = np.float64 if self.h.dtype == ti.f64 else np.float32
-        self._write(
-            np.ascontiguousarray(env_ids, dtype=np.int32), h.astype(f), np.asarray(batch.x0, f),
-            np.asarray(batch.dx, f), boxes.astype(f), batch.n_boxes.astype(np.int32), gaps.astype(f),
-            batch.n_gaps.astype(np.int32), end.astype(f), hb.astype(f), corners.astype(f), n_corners,
-        )
+        return [h.astype(f), np.asarray(batch.x0, f), np.asarray(batch.dx, f), boxes.astype(f),
+                batch.n_boxes.astype(np.int32), gaps.astype(f), batch.n_gaps.astype(np.int32), end.astype(f),
+                hb.astype(f), corners.astype(f), n_corners.astype(np.int32)]
+
+    def _upload(self, env_ids, tables):
+        if len(env_ids):
+            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), *[np.ascontiguousarray(t) for t in tables])
 
     @ti.kernel
     def _write(self, ids: ti.types.ndarray(), h: ti.types.ndarray(), x0: ti.types.ndarray(),
@@ -151,6 +178,7 @@ class TerrainField:
                     d = db
                     n = nb
         return d, n
+
 
 @ti.func
 def rect_sdf(p, lo, hi):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import taichi_quad as tq
-from taichi_quad.lidar import ray_endpoints
+from taichi_quad.lidar import ray_endpoints, ray_origins
 from taichi_quad.terrain import height_bounds
 
 pytestmark = pytest.mark.usefixtures("f64")
@@ -181,3 +181,68 @@ def test_set_terrain_per_env_and_capacity_errors():
         sim.set_terrain(tq.Terrain(heights=np.zeros(10_000), dx=0.1), env_ids=[0])
     with pytest.raises(ValueError, match="boxes"):
         tq.Terrain(heights=[0, 0], boxes=[[1.0, 0.0, 0.0, 1.0]])
+
+
+def _unsorted_terrain(rng):
+    """A terrain whose boxes and gaps are given out of order, some boxes overlapping."""
+    xs = rng.permutation(np.arange(6)) * 7.0 + rng.uniform(0, 2, 6)
+    boxes = [tq.Box(x, x + rng.uniform(0.5, 3.0), -2.0, rng.uniform(0.3, 2.0)) for x in xs[:4]]
+    boxes.append(tq.Box(xs[0] + 0.2, xs[0] + 5.0, -2.0, 0.6))  # overlaps the first one
+    gaps = [tq.Gap(x, x + rng.uniform(1.0, 3.0), -4.0) for x in xs[4:]]
+    return tq.Terrain.from_primitives([tq.Flat(0.0)] + boxes + gaps)
+
+
+def test_sdf_with_unsorted_overlapping_obstacles_matches_numpy_twin():
+    """Obstacles in any order, overlapping: the device SDF is the NumPy twin's."""
+    rng = np.random.default_rng(5)
+    t = _unsorted_terrain(rng)
+    pts = np.stack([rng.uniform(-2, 45, 600), rng.uniform(-5, 3, 600)], -1)
+    d, _ = _sdf(t, pts)
+    assert np.allclose(d, tq.sdf_numpy(t, pts)[0], atol=1e-9)
+
+
+def test_lidar_on_unsorted_obstacles_matches_a_brute_force_ray():
+    """Every ray's hit agrees with a fine sampling of the NumPy SDF along the ray, refined by
+    bisection (obstacles in any order, overlapping)."""
+    rng = np.random.default_rng(7)
+    t = _unsorted_terrain(rng)
+    lc = tq.LidarConfig()
+    n = 4
+    sim = tq.Simulator(n, lidar=lc, terrain=t)
+    q = np.tile(sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.3, x=0.0), (n, 1))
+    q[:, 0] = np.linspace(-1.0, 30.0, n)
+    sim.set_state(q)
+    got = sim.lidar()
+    origins, angles = ray_origins(q, lc)
+    for e in range(n):
+        for r, a in enumerate(angles[e]):
+            u = np.array([math.cos(a), math.sin(a)])
+            ts = np.linspace(0.0, lc.max_range, 40001)
+            d = tq.sdf_numpy(t, origins[e] + ts[:, None] * u)[0]
+            inside = np.nonzero(d < 0)[0]
+            if len(inside) == 0:
+                assert got[e, r] == pytest.approx(1.0, abs=1e-6)
+                continue
+            lo, hi = ts[max(inside[0] - 1, 0)], ts[inside[0]]
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if tq.sdf_numpy(t, (origins[e] + mid * u)[None])[0][0] > 0 else (lo, mid)
+            assert got[e, r] * lc.max_range == pytest.approx(lo, abs=2e-3), (e, r)
+
+
+def test_pool_courses_write_the_same_terrain_as_taken_batches():
+    """``random_courses(pool)`` uploads tables the pool computed once per batch: the device
+    terrain is the same as writing ``pool.take(k)`` (across pool refills too)."""
+    a, b = tq.Simulator(8), tq.Simulator(8)
+    pa = tq.CoursePool(np.random.default_rng(9), size=5)
+    pb = tq.CoursePool(np.random.default_rng(9), size=5)
+    rng = np.random.default_rng(10)
+    for _ in range(6):
+        ids = np.sort(rng.choice(8, size=3, replace=False))
+        got = a.random_courses(pa, env_ids=ids)
+        want = pb.take(3)
+        b.set_terrain(want, ids)
+        for f in ("heights", "boxes", "gaps", "n_boxes", "n_gaps", "end_x"):
+            assert np.array_equal(getattr(got, f), getattr(want, f)), f
+    for name in ("h", "hbound", "boxes", "gaps", "n_boxes", "n_gaps", "corners", "n_corners", "x0", "dx", "end_x"):
+        assert np.array_equal(getattr(a.terrain, name).to_numpy(), getattr(b.terrain, name).to_numpy()), name

@@ -210,13 +210,15 @@ class QuadVecEnv(VectorEnv):
                              for l in range(L)] if cfg.curriculum else None
 
     def _take_courses(self, ids):
+        """Install fresh courses (from the pool of each env's curriculum level) in the envs
+        ``ids`` and return them as a batch in the order of ``ids``."""
         if self._level_pools is None:
-            return self._pool.take(len(ids))
+            return self.sim.random_courses(self._pool, env_ids=ids)
         lv = self._level[ids]
         parts, order = [], []
         for l in np.unique(lv):
             sel = np.nonzero(lv == l)[0]
-            parts.append(self._level_pools[l].take(len(sel)))
+            parts.append(self.sim.random_courses(self._level_pools[l], env_ids=ids[sel]))
             order.append(sel)
         batch = parts[0] if len(parts) == 1 else TerrainBatch.concat(parts)
         inv = np.empty(len(ids), np.int64)
@@ -252,7 +254,6 @@ class QuadVecEnv(VectorEnv):
         if len(ids) == 0:
             return
         batch = self._take_courses(ids)
-        self.sim.set_terrain(batch, ids)
         if self._terrain is None:
             self._terrain = TerrainBatch.stack([batch[0]] * self.num_envs, n_samples=batch.heights.shape[1],
                                                max_boxes=batch.boxes.shape[1], max_gaps=batch.gaps.shape[1])
