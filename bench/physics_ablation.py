@@ -15,16 +15,26 @@ at these random targets.
   no_joint_limit  joint_limits=False (joint position limits)
   no_limits       both limits off
   substeps_6      substeps=6 (dt 1.67 ms instead of 1 ms: passes ModelConfig's stability check)
+  clamp_only      the limits as a bare clamp of the joint speeds to their bounds, no impulses
+                  (not momentum-conserving: a cost floor, not physics)
+  clamp_sweeps    clamp_only's trajectory, plus the real limit sweeps computed at every substep
+                  and thrown away (into a field): clamp_only / clamp_sweeps is the sweeps'
+                  own cost with the trajectory held fixed
 
-Switching a feature off changes the physics: these are costs, not options to take.
+Switching a feature off changes the physics, and with it the states the robots visit (how many
+contacts, how many joints at a limit), so the first seven variants mix a feature's compute with
+the cost of a different trajectory; the last two separate them for the limits.  These are
+costs, not options to take.
 
     python bench/physics_ablation.py [--envs 512 4096] [--rounds 5] [--steps 40]
 """
 import time
 
 import numpy as np
+import taichi as ti
 
 import taichi_quad as tq
+from taichi_quad import dynamics as dyn
 from taichi_quad.config import N_JOINTS
 from taichi_quad.provenance import bench_parser, bench_start, write_json
 
@@ -36,7 +46,39 @@ VARIANTS = {
     "no_joint_limit": dict(joint_limits=False),
     "no_limits": dict(joint_limits=False, speed_limits=False),
     "substeps_6": dict(substeps=6),
+    "clamp_only": dict(),
+    "clamp_sweeps": dict(),
 }
+
+
+@ti.func
+def _clamp(P: ti.template(), q, vel):
+    vlo, vhi = dyn.velocity_bounds(P, q)
+    for j in ti.static(range(N_JOINTS)):
+        vel[3 + j] = ti.min(ti.max(vel[3 + j], vlo[j]), vhi[j])
+    return vel
+
+
+@ti.data_oriented
+class ClampSim(tq.Simulator):
+    """The limits as a bare clamp (``probe=False``), or the clamp plus the real sweeps computed
+    and discarded into ``self.sink`` (``probe=True``): the same trajectory either way."""
+
+    def __init__(self, *a, probe=False, **kw):
+        super().__init__(*a, **kw)
+        self.probe = probe
+        self.sink = ti.field(float, shape=self.n_envs)
+
+    @ti.func
+    def _substep(self, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
+        P = self.consts
+        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs, c_lo, c_hi)
+        vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
+        if ti.static(self.probe):
+            self.sink[e] += dyn.limit_velocity(P, q, vel, B, Sinv, Dinv).sum()
+        vel = _clamp(P, q, vel)
+        q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
+        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
 
 
 def ablate(n, rounds, steps, rng):
@@ -46,7 +88,10 @@ def ablate(n, rounds, steps, rng):
     lo, hi = np.array(base.joint_lower), np.array(base.joint_upper)
     courses = None
     for name, kw in VARIANTS.items():
-        sim = tq.Simulator(n, tq.ModelConfig(**kw))
+        if name.startswith("clamp"):
+            sim = ClampSim(n, tq.ModelConfig(**kw), probe=name == "clamp_sweeps")
+        else:
+            sim = tq.Simulator(n, tq.ModelConfig(**kw))
         if courses is None:
             courses = sim.random_courses(pool)
         else:

@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from taichi_quad.rl.evaluate import EVAL_SEED_BASE, load_policy, run_episodes
+from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, load_policy, run_terrains
 from taichi_quad.sweep import t_interval
 
 
@@ -33,12 +33,14 @@ def main(argv=None):
 
     tq.init(args.arch)
     per = []
+    envs = {}  # checkpoints with the same evaluation env share it (built, and compiled, once)
     for c in args.checkpoints:
         cfg, model, norm = load_policy(c)
         row = dict(checkpoint=str(c), seed=cfg.seed, course=args.course or cfg.course_name)
-        for k, rough in enumerate((True, False)):
-            r = run_episodes(cfg, model, norm, rough, args.episodes, args.seed_base + k, course=args.course)
-            name = "rough" if rough else "flat"
+        key = repr(eval_env_config(cfg, True, args.course))
+        res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course,
+                           envs=envs.setdefault(key, {}))
+        for name, r in res.items():
             row.update({f"{name}_success_rate": r["success_rate"], f"{name}_fall_rate": r["fall_rate"],
                         f"{name}_mean_speed": r["mean_speed"], f"{name}_failures": r["failures"]})
         per.append(row)

@@ -92,3 +92,32 @@ def test_newest_unselected_takes_the_selection_time_off_the_clock(tmp_path):
     # without the evaluations iteration 20 would have been written at 200 - 40 = 160 s, 30 at 260 s
     assert tts.at_time(ck, 170.0)[0] == 10 and tts.at_time_unselected(run, ck, 170.0)[:2] == (20, 160.0)
     assert tts.at_time_unselected(run, ck, 260.0)[0] == 30 and tts.at_time_unselected(run, ck, 74.0) is None
+
+
+def test_compare_runs_pairs_selection_scores_by_seed_and_iteration(tmp_path):
+    """bench/compare_runs.py: B - A at the iterations both runs selected at (from the given
+    one on), per seed, and the iteration time relative to each run's own update."""
+    import pytest
+
+    spec = importlib.util.spec_from_file_location("cmp", ROOT / "bench" / "compare_runs.py")
+    cmp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cmp)
+    for name, offset, collect in (("a", 0.0, 0.3), ("b", -0.1, 0.2)):
+        for seed in (0, 1):
+            run = tmp_path / name / f"seed{seed}"
+            run.mkdir(parents=True)
+            rows = [dict(iteration=i, wall_s=float(i), collect_s=collect, update_s=0.2) for i in range(1, 121)]
+            for r in rows:
+                if r["iteration"] % 50 == 0 and not (name == "b" and r["iteration"] == 100):
+                    r["select_score"] = 0.5 + 0.001 * r["iteration"] + offset + 0.05 * seed * (name == "b")
+            (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    res = cmp.compare(tmp_path / "a", tmp_path / "b", [0, 1], 50)
+    assert res["per_seed"]["0"]["iterations"] == [50]  # b has no selection at 100
+    assert res["per_seed"]["0"]["mean_difference"] == pytest.approx(-0.1)
+    assert res["per_seed"]["1"]["mean_difference"] == pytest.approx(-0.05)
+    assert res["mean_difference"]["mean"] == pytest.approx(-0.075) and res["mean_difference"]["n"] == 2
+    assert res["iteration_time_ratio_b_over_a"]["mean"] == pytest.approx((0.4 / 0.2) / (0.5 / 0.2))
+    with pytest.raises(ValueError, match="no common selection"):
+        cmp.compare(tmp_path / "a", tmp_path / "b", [0], 200)
+    with pytest.raises(FileNotFoundError):
+        cmp.compare(tmp_path / "a", tmp_path / "b", [3], 50)

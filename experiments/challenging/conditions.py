@@ -69,7 +69,7 @@ def main(argv=None):
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
     import taichi_quad as tq
-    from taichi_quad.rl.evaluate import load_policy, run_episodes
+    from taichi_quad.rl.evaluate import load_policy, run_terrains
 
     tq.init("cpu")
     out = {}
@@ -77,9 +77,8 @@ def main(argv=None):
         cfg, model, norm = load_policy(p)
         for cond, ch in changes.items():
             c = apply(cfg, ch)
-            for k, rough in enumerate((True, False)):
-                r = run_episodes(c, model, norm, rough, args.episodes, args.seed_base + k)
-                key = f"{p} {cond} {'rough' if rough else 'flat'}"
+            for terrain, r in run_terrains(c, model, norm, args.episodes, args.seed_base).items():
+                key = f"{p} {cond} {terrain}"
                 out[key] = r
                 print(f"{key}: success {100 * r['success_rate']:.1f} %, falls {100 * r['fall_rate']:.1f} %, "
                       f"{r['mean_speed']:.2f} m/s, failures {r['failures']}", flush=True)
