@@ -36,7 +36,7 @@ import taichi as ti
 import taichi_quad as tq
 from taichi_quad import dynamics as dyn
 from taichi_quad.config import N_JOINTS
-from taichi_quad.provenance import bench_parser, bench_start, write_json
+from taichi_quad.provenance import bench_parser, bench_start, write_report
 
 VARIANTS = {
     "default": dict(),
@@ -149,13 +149,7 @@ def main():
         res["rows"].append(r)
         for k, v in r["variants"].items():
             print(f"N={n:5d} {k:15s} {v['policy_steps_per_s']:10,.0f} policy steps/s ({v['vs_default']:.2f}x)")
-    write_json(args.out, res)
-    md = markdown(res)
-    from pathlib import Path
-
-    Path(args.out).with_suffix(".md").write_text(md)
-    print(md)
-    print(f"wrote {args.out} and .md")
+    write_report(args.out, res, markdown(res))
 
 
 if __name__ == "__main__":

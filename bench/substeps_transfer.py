@@ -13,12 +13,9 @@ policy. Writes bench/results/substeps_transfer.json and .md.
 """
 import dataclasses
 import time
-from pathlib import Path
 
-from taichi_quad.provenance import bench_parser, bench_start, write_json
-from taichi_quad.rl.evaluate import load_policy, run_terrains
-
-VALIDATION = 2**20 + 1000
+from taichi_quad.provenance import bench_parser, bench_start, write_report
+from taichi_quad.rl.evaluate import VALIDATION_SEED_BASE as VALIDATION, load_policy, run_terrains
 
 
 def with_substeps(cfg, substeps: int):
@@ -64,11 +61,7 @@ def main(argv=None):
         res["rows"].append(dict(substeps=s, seconds=time.perf_counter() - t0, **r))
         print(f"substeps {s}: rough {r['rough']['success_rate']:.3f} (falls {r['rough']['fall_rate']:.3f}), "
               f"flat {r['flat']['success_rate']:.3f} (falls {r['flat']['fall_rate']:.3f})", flush=True)
-    write_json(args.out, res)
-    md = markdown(res)
-    Path(args.out).with_suffix(".md").write_text(md)
-    print(md)
-    print(f"wrote {args.out} and .md")
+    write_report(args.out, res, markdown(res))
 
 
 if __name__ == "__main__":

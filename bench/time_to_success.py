@@ -135,11 +135,11 @@ def evaluate_model(cfg, model, norm, episodes: int, actions: str = "mean", seed_
     """A policy's success and fall rates on ``episodes`` rough + ``episodes`` flat courses: the
     validation courses (rough from seed ``VALIDATION``, flat from ``VALIDATION + 1``) unless
     ``seed_base`` names other ones."""
-    from taichi_quad.rl.evaluate import eval_env_config, run_terrains
+    from taichi_quad.rl.evaluate import eval_env_config, flat_rates, run_terrains
 
     envs = _ENVS.setdefault((episodes, repr(eval_env_config(cfg, True)), repr(eval_env_config(cfg, False))), {})
     res = run_terrains(cfg, model, norm, episodes, seed_base, envs=envs, actions=actions)
-    return {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in ("success_rate", "fall_rate")}
+    return flat_rates(res)
 
 
 def summarise(per_seed: dict, at_minutes) -> dict:

@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, load_policy, run_terrains
+from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, flat_rates, load_policy, run_terrains
 from taichi_quad.sweep import t_interval
 
 
@@ -40,9 +40,7 @@ def main(argv=None):
         key = repr(eval_env_config(cfg, True, args.course))
         res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course,
                            envs=envs.setdefault(key, {}))
-        for name, r in res.items():
-            row.update({f"{name}_success_rate": r["success_rate"], f"{name}_fall_rate": r["fall_rate"],
-                        f"{name}_mean_speed": r["mean_speed"], f"{name}_failures": r["failures"]})
+        row.update(flat_rates(res, ("success_rate", "fall_rate", "mean_speed", "failures")))
         per.append(row)
         print(f"{c}: rough {100 * row['rough_success_rate']:.1f} % (falls {100 * row['rough_fall_rate']:.1f} %), "
               f"flat {100 * row['flat_success_rate']:.1f} % (falls {100 * row['flat_fall_rate']:.1f} %)", flush=True)

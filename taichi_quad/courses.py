@@ -175,15 +175,16 @@ class CoursePool:
             k -= m
         return parts
 
-    def tables(self, field, batch: TerrainBatch) -> list:
-        """``field.tables(batch)`` for the pool's current batch, computed once per batch and
-        field layout (:meth:`TerrainField.table_key`); any other batch is computed afresh."""
+    def tables(self, field, batch: TerrainBatch, sel: slice) -> list:
+        """``field.tables(batch.rows(sel))``: for the pool's current batch sliced from tables
+        computed once per batch and field layout (:meth:`TerrainField.table_key`); for the
+        rows left of an older batch (a take that crossed a refill) computed for those rows."""
         if batch is not self._batch:
-            return field.tables(batch)
+            return field.tables(batch.rows(sel))
         key = field.table_key()
         if key not in self._tables:
             self._tables[key] = field.tables(batch)
-        return self._tables[key]
+        return [t[sel] for t in self._tables[key]]
 
 
 # The named presets.  ``challenging``: see docs/challenging.md for the calibration.

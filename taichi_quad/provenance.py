@@ -63,6 +63,16 @@ def write_json(path, data: dict, indent: int = 1) -> Path:
     return path
 
 
+def write_report(path, data: dict, md: str) -> Path:
+    """:func:`write_json` of ``data`` to ``path`` and the Markdown ``md`` beside it (``.md``);
+    prints the Markdown and where both went."""
+    path = write_json(path, data)
+    path.with_suffix(".md").write_text(md)
+    print(md)
+    print(f"wrote {path} and .md")
+    return path
+
+
 def bench_parser(doc: str, out: str) -> argparse.ArgumentParser:
     """The shared start of a benchmark's command line: ``--arch cpu|gpu`` and ``--out``."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -67,7 +67,7 @@ class TerrainField:
         start = 0
         for parent, sel in parts:
             m = sel.stop - sel.start
-            self._upload(env_ids[start:start + m], [t[sel] for t in pool.tables(self, parent)])
+            self._upload(env_ids[start:start + m], pool.tables(self, parent, sel))
             start += m
         return TerrainBatch.concat([parent.rows(sel) for parent, sel in parts]) if len(parts) > 1 else \
             parts[0][0].rows(parts[0][1])

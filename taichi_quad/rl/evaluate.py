@@ -22,6 +22,7 @@ from .env import env_kwargs
 from .networks import ActorCritic, RunningNorm
 
 EVAL_SEED_BASE = 2**20
+VALIDATION_SEED_BASE = EVAL_SEED_BASE + 1000  # validation courses: choosing and comparing, never testing
 
 
 def load_policy(path):
@@ -141,6 +142,11 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
         out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, course=course,
                                                          env=env, actions=actions)
     return out
+
+
+def flat_rates(res: dict, keys=("success_rate", "fall_rate")) -> dict:
+    """:func:`run_terrains`' result as one flat row: ``rough_success_rate``, ``flat_fall_rate``, ..."""
+    return {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in keys}
 
 
 def main(argv=None, description: str = ""):

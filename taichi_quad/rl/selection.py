@@ -46,7 +46,7 @@ class Selector:
     def evaluate(self, model, norm, iteration: int) -> dict:
         """Evaluate ``model`` (with the observation normaliser ``norm``) on the selection courses;
         returns the row for the metrics log, ``new_best`` saying whether it is the best so far."""
-        from .evaluate import run_terrains
+        from .evaluate import flat_rates, run_terrains
 
         t0 = time.perf_counter()
         was_training = model.training
@@ -55,7 +55,7 @@ class Selector:
             res = run_terrains(self.cfg, model, norm, self.episodes, SELECTION_SEED_BASE, envs=self._envs)
         finally:
             model.train(was_training)
-        row = {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in ("success_rate", "fall_rate")}
+        row = flat_rates(res)
         s = score(row)
         if not np.isfinite(s):
             raise FloatingPointError(f"selection score at iteration {iteration} is {s}")
