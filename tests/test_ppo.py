@@ -453,3 +453,29 @@ def test_default_command_selects_checkpoints_and_experiments_do_not():
     assert ppo.parse_config(["--preset", "paper"]).select_every == 0
     for name in ("exp5_drs", "drs_long", "exp5_paper_preset"):  # their trials evaluate the final policy, as before
         assert ppo.parse_config(flags(name)).select_every == 0
+
+
+def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tmp_path):
+    from taichi_quad.rl.algorithm import anneal
+
+    assert anneal(0.01, 0.002, 0.3, 0.5) == 0.01 and anneal(0.01, 0.002, 1.2, 0.5) == 0.002
+    assert anneal(0.01, 0.002, 0.75, 0.5) == pytest.approx(0.006)
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=240, progress=False,
+                        out_dir=str(tmp_path), run_name="sched", hidden=(8, 8), init_log_std=-1.0,
+                        desired_kl_final=0.002, std_final=0.1, anneal_from=0.5, checkpoint_every=1)
+    tr = ppo.Trainer(cfg)
+    tr.train(tmp_path / "sched")
+    rows = [json.loads(line) for line in (tmp_path / "sched" / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 4  # progress 0, 0.25, 0.5, 0.75 at the iterations' starts
+    assert [r["desired_kl"] for r in rows] == pytest.approx([0.01, 0.01, 0.01, 0.006])
+    caps = [r["log_std_max"] for r in rows]
+    assert caps == pytest.approx([-1.0, -1.0, -1.0, 0.5 * (-1.0 + np.log(0.1))])
+    # the sampled actions' std obeys the cap, the parameter itself is not touched
+    tr.model.log_std.data.fill_(0.0)
+    tr.model.log_std_max = float(np.log(0.1))
+    _mu, log_std = tr.model.dist_params(torch.zeros(3, 2))
+    assert torch.allclose(log_std, torch.full_like(log_std, np.log(0.1))) and float(tr.model.log_std.detach()[0]) == 0.0
+    with pytest.raises(ValueError, match="std_final"):
+        ppo.PPOConfig(env_id="Countdown-v0", std_final=-1.0).validate()
+    with pytest.raises(ValueError, match="state-dependent"):
+        ppo.PPOConfig(env_id="Countdown-v0", std_final=0.1, state_dependent_std=True).validate()

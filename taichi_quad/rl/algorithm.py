@@ -25,6 +25,15 @@ def adapt_lr(lr: float, kl: float, desired_kl: float, lo: float = 1e-5, hi: floa
     return lr
 
 
+def anneal(start: float, end: float, progress: float, anneal_from: float) -> float:
+    """``start`` until ``progress`` (0 .. 1 of the run) reaches ``anneal_from``, then linearly to
+    ``end`` at progress 1 (and ``end`` beyond)."""
+    if progress <= anneal_from:
+        return start
+    f = min(1.0, (progress - anneal_from) / (1.0 - anneal_from))
+    return start + f * (end - start)
+
+
 def value_loss(v, v_target, vf_clip: float):
     """Squared value error, clamped at ``vf_clip`` when > 0 (RLlib: zero gradient beyond)."""
     se = (v - v_target) ** 2
@@ -54,10 +63,19 @@ class PPO:
         self.opt.load_state_dict(d["optimizer"])
         self.kl_coeff, self.lr = d["kl_coeff"], d["lr"]
 
-    def update(self, flat: dict, iteration: int) -> dict:
-        """Epochs of minibatch SGD on one rollout, ``flat`` as :meth:`RolloutStorage.flat` gives
-        it; returns the mean losses, entropy, KL and clip fraction."""
+    def desired_kl(self, progress: float) -> float:
+        """The adaptive lr's KL target at ``progress`` (0 .. 1 of the run; ``desired_kl_final``)."""
         cfg = self.cfg
+        if cfg.desired_kl_final > 0:
+            return anneal(cfg.desired_kl, cfg.desired_kl_final, progress, cfg.anneal_from)
+        return cfg.desired_kl
+
+    def update(self, flat: dict, iteration: int, progress: float = 0.0) -> dict:
+        """Epochs of minibatch SGD on one rollout, ``flat`` as :meth:`RolloutStorage.flat` gives
+        it; ``progress`` (0 .. 1 of the run) sets the scheduled KL target. Returns the mean
+        losses, entropy, KL and clip fraction."""
+        cfg = self.cfg
+        desired_kl = self.desired_kl(progress)
         n = flat["adv"].shape[0]
         mb = cfg.minibatch_size if cfg.minibatch_size > 0 else max(1, n // cfg.minibatches)
         stats = dict(policy_loss=[], value_loss=[], entropy=[], kl=[], clip_frac=[])
@@ -86,7 +104,7 @@ class PPO:
                     nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 if cfg.lr_schedule == "adaptive":
-                    self.lr = adapt_lr(self.lr, kl.item(), cfg.desired_kl)
+                    self.lr = adapt_lr(self.lr, kl.item(), desired_kl)
                     for g in self.opt.param_groups:
                         g["lr"] = self.lr
                 stats["policy_loss"].append(pg.item())
@@ -95,6 +113,8 @@ class PPO:
                 stats["kl"].append(kl.item())
                 stats["clip_frac"].append(((ratio - 1).abs() > cfg.clip).float().mean().item())
         out = {k: float(np.mean(v)) for k, v in stats.items()}
+        if cfg.desired_kl_final > 0:
+            out["desired_kl"] = desired_kl
         if self.kl_coeff > 0:
             out["kl_coeff_used"] = self.kl_coeff
             self.kl_coeff = adapt_kl_coeff(self.kl_coeff, out["kl"], cfg.kl_target)

@@ -56,6 +56,12 @@ class PPOConfig:
     lr: float = 1e-3
     lr_schedule: str = "adaptive"  # "fixed" or "adaptive" (rsl_rl: toward desired_kl per minibatch)
     desired_kl: float = 0.01
+    # late-training schedules (0: off). From ``anneal_from`` (a fraction of total_steps) to the
+    # end, the adaptive lr's KL target moves linearly to ``desired_kl_final``, and the free
+    # log-std is capped at a bound that moves (linearly in log std) from the initial std to ``std_final``
+    desired_kl_final: float = 0.0
+    std_final: float = 0.0
+    anneal_from: float = 0.5
     epochs: int = 5
     minibatches: int = 4  # used when minibatch_size == 0
     minibatch_size: int = 0
@@ -99,6 +105,11 @@ class PPOConfig:
                 raise ValueError(f"{name}: must be >= 1")
         if self.lr_schedule not in ("fixed", "adaptive"):
             raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
+        if self.desired_kl_final < 0 or self.std_final < 0 or not 0.0 <= self.anneal_from < 1.0:
+            raise ValueError(f"desired_kl_final and std_final must be >= 0 (0: off) and anneal_from in [0, 1), got "
+                             f"{self.desired_kl_final}, {self.std_final}, {self.anneal_from}")
+        if self.std_final > 0 and self.state_dependent_std:
+            raise ValueError("std_final: anneals the free log-std; the state-dependent std has none")
         if not 0.0 <= self.policy_avg < 1.0:
             raise ValueError(f"policy_avg: the average's decay per iteration must be in [0, 1), got {self.policy_avg}")
         if self.select_every < 0 or self.select_episodes < 1:

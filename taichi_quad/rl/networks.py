@@ -29,6 +29,7 @@ class ActorCritic(nn.Module):
         self.pi = mlp([obs_dim, *hidden, out], 0.01)
         self.v = mlp([obs_dim, *hidden, 1], 1.0)
         self.act_dim = act_dim
+        self.log_std_max = 2.0  # the upper clamp of log std; the trainer lowers it late in a run (std_final)
         if state_dependent_std:
             with torch.no_grad():
                 self.pi[-1].bias[act_dim:] = init_log_std
@@ -41,7 +42,7 @@ class ActorCritic(nn.Module):
             mu, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
         else:
             mu, log_std = out, self.log_std.expand_as(out)
-        return mu, torch.clamp(log_std, -5.0, 2.0)
+        return mu, torch.clamp(log_std, -5.0, self.log_std_max)
 
     def value(self, obs):
         return self.v(obs).squeeze(-1)

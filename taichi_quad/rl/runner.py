@@ -73,6 +73,7 @@ class Trainer:
         self.ret_acc = np.zeros(cfg.envs)
         self.iteration = 0
         self.global_step = 0
+        self._iter_progress = 0.0
         self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
         self.ep_window = dict(returns=[], lengths=[], success=[], fell=[])
         self.selector = None
@@ -97,6 +98,21 @@ class Trainer:
     @property
     def kl_coeff(self) -> float:
         return self.alg.kl_coeff
+
+    @property
+    def progress(self) -> float:
+        """How far the run is, 0 .. 1 of ``total_steps`` (the schedules' clock)."""
+        return min(1.0, self.global_step / self.cfg.total_steps)
+
+    def apply_schedules(self) -> None:
+        """Set this iteration's std cap (``std_final``) from :attr:`progress`; the KL target's
+        schedule is applied inside the update."""
+        cfg = self.cfg
+        if cfg.std_final > 0:
+            from .algorithm import anneal
+
+            self.model.log_std_max = anneal(max(cfg.init_log_std, math.log(cfg.std_final)), math.log(cfg.std_final),
+                                            self.progress, cfg.anneal_from)
 
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
@@ -217,7 +233,7 @@ class Trainer:
             w[k] = w[k][-200:]
 
     def update(self, buf: RolloutStorage) -> dict:
-        st = self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
+        st = self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration, progress=self._iter_progress)
         if self.model_avg is not None:
             self.average_weights()
         return st
@@ -271,6 +287,8 @@ class Trainer:
         try:
             while self.iteration < n_iter and not interrupted["flag"]:
                 t0 = time.perf_counter()
+                self._iter_progress = self.progress  # the schedules' clock for this whole iteration
+                self.apply_schedules()
                 buf, terms = self.collect()
                 t1 = time.perf_counter()
                 st = self.update(buf)
@@ -285,6 +303,7 @@ class Trainer:
                 m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
                          lr=self.lr, kl_coeff=self.kl_coeff,
+                         **({"log_std_max": self.model.log_std_max} if cfg.std_final > 0 else {}),
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
                          episode_length=float(np.mean(w["lengths"])) if w["lengths"] else None,
                          success_rate=float(np.mean(w["success"])) if w["success"] else None,
