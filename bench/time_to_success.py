@@ -29,8 +29,9 @@ import sys
 import time
 from pathlib import Path
 
+from taichi_quad.rl.evaluate import VALIDATION_SEED_BASE as VALIDATION
+
 ROOT = Path(__file__).resolve().parents[1]
-VALIDATION = 2**20 + 1000
 GOALS = {2.5: (0.90, 0.07), 5.0: (0.95, 0.03)}  # minutes: (min success, max falls), both terrains
 
 

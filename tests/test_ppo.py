@@ -469,7 +469,7 @@ def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tm
     assert len(rows) == 4  # progress 0, 0.25, 0.5, 0.75 at the iterations' starts
     assert [r["desired_kl"] for r in rows] == pytest.approx([0.01, 0.01, 0.01, 0.006])
     caps = [r["log_std_max"] for r in rows]
-    assert caps == pytest.approx([-1.0, -1.0, -1.0, 0.5 * (-1.0 + np.log(0.1))])
+    assert caps == pytest.approx([2.0, 2.0, -1.0, 0.5 * (-1.0 + np.log(0.1))])  # no cap before anneal_from
     # the sampled actions' std obeys the cap, the parameter itself is not touched
     tr.model.log_std.data.fill_(0.0)
     tr.model.log_std_max = float(np.log(0.1))

@@ -18,6 +18,9 @@ def mlp(sizes, out_gain):
     return nn.Sequential(*layers)
 
 
+LOG_STD_MAX = 2.0  # the log std's upper clamp (the trainer lowers it late in a run with std_final)
+
+
 class ActorCritic(nn.Module):
     """Separate policy and value MLPs (RLlib's default without vf_share_layers) and a diagonal
     Gaussian policy: a free log-std, or (``state_dependent_std``) the policy's second output half."""
@@ -29,7 +32,7 @@ class ActorCritic(nn.Module):
         self.pi = mlp([obs_dim, *hidden, out], 0.01)
         self.v = mlp([obs_dim, *hidden, 1], 1.0)
         self.act_dim = act_dim
-        self.log_std_max = 2.0  # the upper clamp of log std; the trainer lowers it late in a run (std_final)
+        self.log_std_max = LOG_STD_MAX
         if state_dependent_std:
             with torch.no_grad():
                 self.pi[-1].bias[act_dim:] = init_log_std

@@ -26,7 +26,7 @@ from .algorithm import PPO
 from .checkpoint import find_resumable, load_checkpoint, policy_weights, save_checkpoint
 from .config import PPOConfig, parse_config
 from .env import make_env
-from .networks import ActorCritic, RunningNorm
+from .networks import LOG_STD_MAX, ActorCritic, RunningNorm
 from .storage import RolloutStorage
 
 
@@ -111,8 +111,10 @@ class Trainer:
         if cfg.std_final > 0:
             from .algorithm import anneal
 
-            self.model.log_std_max = anneal(max(cfg.init_log_std, math.log(cfg.std_final)), math.log(cfg.std_final),
-                                            self.progress, cfg.anneal_from)
+            # no cap before anneal_from; from there the cap moves from the initial std to std_final
+            p, lo = self.progress, math.log(cfg.std_final)
+            self.model.log_std_max = (LOG_STD_MAX if p < cfg.anneal_from else
+                                      anneal(max(cfg.init_log_std, lo), lo, p, cfg.anneal_from))
 
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
