@@ -70,15 +70,11 @@ class ClampSim(tq.Simulator):
         self.sink = ti.field(float, shape=self.n_envs)
 
     @ti.func
-    def _substep(self, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
+    def _limits(self, e, q, vel, B, Sinv, Dinv):
         P = self.consts
-        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs, c_lo, c_hi)
-        vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
         if ti.static(self.probe):
             self.sink[e] += dyn.limit_velocity(P, q, vel, B, Sinv, Dinv).sum()
-        vel = _clamp(P, q, vel)
-        q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
-        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+        return _clamp(P, q, vel)
 
 
 def ablate(n, rounds, steps, rng):

@@ -692,9 +692,16 @@ class Simulator:
         P = self.consts
         Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs, c_lo, c_hi)
         vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
-        vel = dyn.limit_velocity(P, q, vel, B, Sinv, Dinv)
+        vel = self._limits(e, q, vel, B, Sinv, Dinv)
         q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
         return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+
+    @ti.func
+    def _limits(self, e, q, vel, B, Sinv, Dinv):
+        """The joint-limit stage of a substep (env ``e``): the free velocity with the limits'
+        impulses applied (:func:`dynamics.limit_velocity`); a subclass may replace it (the
+        physics ablation bench does)."""
+        return dyn.limit_velocity(self.consts, q, vel, B, Sinv, Dinv)
 
     @ti.kernel
     def _advance(self, n_ticks: ti.i32) -> ti.i32:
