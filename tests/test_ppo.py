@@ -479,3 +479,35 @@ def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tm
         ppo.PPOConfig(env_id="Countdown-v0", std_final=-1.0).validate()
     with pytest.raises(ValueError, match="state-dependent"):
         ppo.PPOConfig(env_id="Countdown-v0", std_final=0.1, state_dependent_std=True).validate()
+
+
+def test_per_network_grad_clip_clips_the_policy_and_the_value_gradients_each_on_its_own():
+    from taichi_quad.rl.algorithm import PPO
+    from taichi_quad.rl.networks import ActorCritic
+
+    torch.manual_seed(0)
+    model = ActorCritic(3, 2, hidden=(8, 8))
+    groups = {}
+    for mode in ("global", "per_network"):
+        alg = PPO(model, ppo.PPOConfig(env_id="Countdown-v0", grad_clip=mode))
+        groups[mode] = alg.clip_groups
+    assert [len(g) for g in groups["global"]] == [len(list(model.parameters()))]
+    pol, val = groups["per_network"]
+    assert {id(p) for p in val} == {id(p) for p in model.v.parameters()} and any(p is model.log_std for p in pol)
+    # a value loss far above the policy's: clipped globally, the policy's gradient all but vanishes;
+    # clipped per network, it keeps its own norm (min(norm, 1))
+    o = torch.randn(64, 3)
+
+    def policy_grad_norm(groups_):
+        model.zero_grad()
+        mu, _ = model.dist_params(o)
+        ((mu - 1.0) ** 2).sum(-1).mean().mul(100).add(1e4 * (model.value(o) - 100.0).pow(2).mean()).backward()
+        for g in groups_:
+            torch.nn.utils.clip_grad_norm_(g, 1.0)
+        return float(torch.sqrt(sum((p.grad ** 2).sum() for p in pol if p.grad is not None)))
+
+    unclipped = policy_grad_norm([])
+    assert policy_grad_norm(groups["per_network"]) == pytest.approx(min(unclipped, 1.0), rel=1e-5)
+    assert policy_grad_norm(groups["global"]) < unclipped / 10
+    with pytest.raises(ValueError, match="grad_clip"):
+        ppo.PPOConfig(env_id="Countdown-v0", grad_clip="both").validate()

@@ -55,6 +55,12 @@ class PPO:
         self.lr = cfg.lr
         self.opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, eps=1e-5)
         self.kl_coeff = cfg.kl_coeff
+        # the parameter groups whose gradient norms are clipped (grad_clip)
+        if getattr(cfg, "grad_clip", "global") == "per_network":
+            value = {id(p) for p in model.v.parameters()}
+            self.clip_groups = [[p for p in model.parameters() if id(p) not in value], list(model.v.parameters())]
+        else:
+            self.clip_groups = [list(model.parameters())]
 
     def state_dict(self) -> dict:
         return dict(optimizer=self.opt.state_dict(), kl_coeff=self.kl_coeff, lr=self.lr)
@@ -101,7 +107,8 @@ class PPO:
                 self.opt.zero_grad()
                 loss.backward()
                 if cfg.max_grad_norm > 0:
-                    nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                    for group in self.clip_groups:
+                        nn.utils.clip_grad_norm_(group, cfg.max_grad_norm)
                 self.opt.step()
                 if cfg.lr_schedule == "adaptive":
                     self.lr = adapt_lr(self.lr, kl.item(), desired_kl)

@@ -21,9 +21,10 @@ from .config import PPOConfig
 CKPT_VERSION = 1
 # fields that may differ between a checkpoint and the run that resumes it
 # (checkpoint selection does not change the training: a run from before it, or without it, may
-# resume with it, and the other way round; the late-training schedules may be switched on at a resume)
+# resume with it, and the other way round; the late-training schedules and the gradient clipping's
+# grouping, which keep no state, may be switched at a resume)
 RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir", "select_every",
-                     "select_episodes", "desired_kl_final", "std_final", "anneal_from"}
+                     "select_episodes", "desired_kl_final", "std_final", "anneal_from", "grad_clip"}
 
 
 def _atomic_save(obj, path: Path) -> Path:

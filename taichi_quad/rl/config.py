@@ -72,6 +72,9 @@ class PPOConfig:
     kl_target: float = 0.01
     vf_clip: float = 0.0  # > 0: clamp the squared value error at this (RLlib vf_clip_param)
     max_grad_norm: float = 1.0
+    # "global": one norm over all parameters (rsl_rl); "per_network": the policy's (with its
+    # log-std) and the value network's gradients are clipped each to max_grad_norm on its own
+    grad_clip: str = "global"
     norm_adv: bool = True
     obs_norm: bool = True
     obs_clip: float = 10.0
@@ -103,6 +106,8 @@ class PPOConfig:
         for name in ("envs", "total_steps", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1")
+        if self.grad_clip not in ("global", "per_network"):
+            raise ValueError(f"grad_clip: 'global' or 'per_network', got {self.grad_clip!r}")
         if self.lr_schedule not in ("fixed", "adaptive"):
             raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
         if self.desired_kl_final < 0 or self.std_final < 0 or not 0.0 <= self.anneal_from < 1.0:
