@@ -6,7 +6,7 @@ collection (env stepping + policy inference) and update (SGD) times separately; 
 iteration (kernel compilation, warm-up) is dropped.  The rsl_rl entry is rsl-rl-lib's
 OnPolicyRunner on the same env (``bench/rsl_rl_adapter.py``) with our ``parallel`` preset's
 settings: its networks (tanh actor and critic), observation normalisation, 24 steps per env,
-5 epochs x 4 minibatches, adaptive lr.  It is skipped (with a message) if rsl-rl-lib is not
+its epochs (3) x 4 minibatches, adaptive lr.  It is skipped (with a message) if rsl-rl-lib is not
 installed: ``pip install rsl-rl-lib==5.5.1``.
 
     python bench/ppo_throughput.py [--envs 512] [--iterations 6] [--out bench/results/ppo_throughput.json]
@@ -32,9 +32,13 @@ def main():
     ap.add_argument("--out", default="bench/results/ppo_throughput.json")
     args = ap.parse_args()
     res = dict(provenance(), envs=args.envs, presets={})
-    # the default, the network it had before the speed issue (docs/throughput.md), the paper's
-    for name, preset, kw in (("parallel", "parallel", {}), ("parallel, [256, 256] (the default before)", "parallel",
-                                                            dict(hidden=(256, 256))), ("paper", "paper", {})):
+    # the default, its 5 epochs of before, the networks and epochs it had before the speed issue
+    # (docs/throughput.md), the paper's
+    for name, preset, kw in (("parallel", "parallel", {}),
+                             ("parallel, 5 epochs (the default before)", "parallel", dict(epochs=5)),
+                             ("parallel, [256, 256], 5 epochs (the default before the speed issue)", "parallel",
+                              dict(hidden=(256, 256), epochs=5)),
+                             ("paper", "paper", {})):
         cfg = preset_config(preset, envs=args.envs, progress=False, checkpoint_every=10**6, **kw)
         cfg.total_steps = cfg.steps_per_env * cfg.envs * args.iterations
         with tempfile.TemporaryDirectory() as d:
@@ -44,7 +48,7 @@ def main():
         per_iter = cfg.steps_per_env * cfg.envs
         c = float(np.mean([r["collect_s"] for r in rows]))
         u = float(np.mean([r["update_s"] for r in rows]))
-        res["presets"][name] = dict(hidden=list(cfg.hidden), samples_per_iteration=per_iter, collect_s=c, update_s=u,
+        res["presets"][name] = dict(hidden=list(cfg.hidden), epochs=cfg.epochs, samples_per_iteration=per_iter, collect_s=c, update_s=u,
                                       samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
                                       sgd_steps_per_iteration=cfg.epochs * max(1, per_iter // (cfg.minibatch_size or per_iter // cfg.minibatches)))
         print(name, res["presets"][name], flush=True)
@@ -66,14 +70,15 @@ def main():
         c = float(np.mean([t[0] for t in times]))
         u = float(np.mean([t[1] for t in times]))
         res["presets"][f"rsl_rl {version('rsl-rl-lib')} (parallel settings)"] = dict(
-            hidden=list(cfg.hidden), samples_per_iteration=per_iter, collect_s=c, update_s=u,
+            hidden=list(cfg.hidden), epochs=cfg.epochs, samples_per_iteration=per_iter, collect_s=c, update_s=u,
             samples_per_s=per_iter / (c + u), collect_samples_per_s=per_iter / c,
             sgd_steps_per_iteration=cfg.epochs * cfg.minibatches)
     write_json(args.out, res)
-    print("\n| preset | networks | samples / iteration | collect s | update s | env samples/s (overall) | collection samples/s |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("\n| preset | networks | epochs | samples / iteration | collect s | update s | env samples/s (overall) | "
+          "collection samples/s |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for k, r in res["presets"].items():
-        print(f"| {k} | {r['hidden']} | {r['samples_per_iteration']} | {r['collect_s']:.2f} | {r['update_s']:.2f} | "
+        print(f"| {k} | {r['hidden']} | {r['epochs']} | {r['samples_per_iteration']} | {r['collect_s']:.2f} | {r['update_s']:.3f} | "
               f"{r['samples_per_s']:,.0f} | {r['collect_samples_per_s']:,.0f} |")
 
 

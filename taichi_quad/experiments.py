@@ -10,6 +10,8 @@ STEPS = 6_000_000
 # issue made it [128, 128] (docs/throughput.md, "Time to a good policy").  Rows that name no
 # --hidden get these, so the committed tables stay reproducible.
 HIDDEN = "--hidden 256 256"
+# ... and 5 epochs per update (3 since the speed issue), for the same reason
+EPOCHS = "--epochs 5"
 
 # Nor do they choose checkpoints on selection courses while training (the default since the speed
 # issue): their trials evaluate the final policy, as the committed tables did, at the same cost.
@@ -74,6 +76,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
     if "--hidden" not in args and "--preset" not in args:
         args += shlex.split(HIDDEN)
+    if "--epochs" not in args and "--preset" not in args:
+        args += shlex.split(EPOCHS)
     if "--select-every" not in args:
         args += shlex.split(SELECT)
     if seed is not None:

@@ -453,6 +453,10 @@ def test_default_command_selects_checkpoints_and_experiments_do_not():
     assert ppo.parse_config(["--preset", "paper"]).select_every == 0
     for name in ("exp5_drs", "drs_long", "exp5_paper_preset"):  # their trials evaluate the final policy, as before
         assert ppo.parse_config(flags(name)).select_every == 0
+    # ... and train with the networks and epochs the committed tables were made with
+    assert ppo.parse_config([]).epochs == 3 and ppo.parse_config(flags("exp5_drs")).epochs == 5
+    assert ppo.parse_config(flags("exp5_drs")).hidden == (256, 256)
+    assert ppo.parse_config(flags("exp5_paper_preset")).epochs == 20
 
 
 def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tmp_path):

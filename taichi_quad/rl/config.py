@@ -13,7 +13,7 @@ Presets:
   With N envs each env collects ceil(4000 / N) steps per iteration (RLlib's fragment of 200
   with 20 workers is the N = 20 case), so an iteration always holds >= 4000 samples.
 * ``parallel``: legged_gym / rsl_rl style for many envs: separate policy and value MLPs
-  [128, 128] tanh, 24 steps per env, 4 minibatches, 5 epochs, clip 0.2, lr 1e-3 adapted after
+  [128, 128] tanh, 24 steps per env, 4 minibatches, 3 epochs, clip 0.2, lr 1e-3 adapted after
   every minibatch toward KL 0.01, a free (state-independent) log-std starting at -1 (std 0.37),
   entropy coefficient 0.001, advantages normalised, grad-norm clip 1, 6.14 M steps; on
   taichi_quad envs the checkpoint is chosen on selection courses every 50 iterations
@@ -62,7 +62,7 @@ class PPOConfig:
     desired_kl_final: float = 0.0
     std_final: float = 0.0
     anneal_from: float = 0.5
-    epochs: int = 5
+    epochs: int = 3  # 5 until the speed issue: the same learning per iteration, an update 0.70x as long (docs/throughput.md)
     minibatches: int = 4  # used when minibatch_size == 0
     minibatch_size: int = 0
     clip: float = 0.2
