@@ -515,3 +515,16 @@ def test_per_network_grad_clip_clips_the_policy_and_the_value_gradients_each_on_
     assert policy_grad_norm(groups["global"]) < unclipped / 10
     with pytest.raises(ValueError, match="grad_clip"):
         ppo.PPOConfig(env_id="Countdown-v0", grad_clip="both").validate()
+
+
+def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False, epochs=2,
+                        out_dir=str(tmp_path), run_name="old", hidden=(8, 8), checkpoint_every=1, seed=3)
+    ppo.Trainer(cfg).train(tmp_path / "old")
+    resumed = ppo.parse_config(["--resume", str(tmp_path / "old"), "--total-steps", "180"])
+    assert (resumed.epochs, resumed.hidden, resumed.env_id, resumed.seed, resumed.envs) == (2, (8, 8), "Countdown-v0", 3, 5)
+    assert resumed.total_steps == 180 and resumed.progress is True  # flags given win; progress is not inherited
+    tr = ppo.Trainer(resumed)
+    assert tr.iteration == 2
+    with pytest.raises(SystemExit, match="epochs"):  # an explicit change the checkpoint cannot take
+        ppo.Trainer(ppo.parse_config(["--resume", str(tmp_path / "old"), "--epochs", "4"]))

@@ -179,7 +179,8 @@ def preset_config(preset: str = "parallel", **overrides) -> PPOConfig:
 
 
 def parse_config(argv=None, description: str = "") -> PPOConfig:
-    """CLI -> PPOConfig: the preset's values first, then any flag given explicitly."""
+    """CLI -> PPOConfig: the preset's values first, then any flag given explicitly.  With
+    ``--resume``: the checkpoint's config first (but for ``progress`` and ``arch``), then the flags."""
     p = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in fields(PPOConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -196,7 +197,18 @@ def parse_config(argv=None, description: str = "") -> PPOConfig:
     if preset not in PRESETS:
         p.error(f"--preset: expected one of {sorted(PRESETS)}")
     kw = {k: (tuple(v) if k == "hidden" else v) for k, v in args.items() if v is not None and k != "preset"}
-    cfg = preset_config(preset, **kw)
+    if kw.get("resume"):
+        # a resume trains on with the checkpoint's config: every option not given on the command
+        # line is the checkpoint's (not today's default), so an older run resumes as it was made
+        from .checkpoint import find_resumable, load_checkpoint
+
+        stored = load_checkpoint(find_resumable(kw["resume"]))["config"]
+        base = {k: v for k, v in stored.items() if k not in ("resume", "progress", "arch")}
+        if args.get("preset"):
+            base["preset"] = args["preset"]
+        cfg = PPOConfig.from_dict({**base, **kw})
+    else:
+        cfg = preset_config(preset, **kw)
     try:
         cfg.validate()
     except ValueError as e:
