@@ -15,12 +15,11 @@ For each seed it copies ``BASE/seed<S>/`` (config.json, metrics.jsonl and
 ``checkpoints/iter_<K>.pt``) to ``WORK/seed<S>/`` and runs ``python rl/ppo.py --resume
 WORK/seed<S>/checkpoints/iter_<K>.pt --progress false`` plus the flags: it trains to the run's
 ``--total-steps`` and writes its checkpoints, its selection results and ``best.pt`` there.
-The run's own flags are rebuilt from its ``config.json``; a resume accepts changes only of the
-options it allows (``RESUMABLE_CHANGES`` in ``taichi_quad/rl/checkpoint.py``).
+Every option not in the flags is the checkpoint's (``--resume`` takes them from it); a resume
+accepts changes only of the options it allows (``RESUMABLE_CHANGES`` in
+``taichi_quad/rl/checkpoint.py``).
 """
 import argparse
-import dataclasses
-import json
 import shutil
 import subprocess
 import sys
@@ -45,29 +44,6 @@ def prepare(base: Path, work: Path, seed: int, iteration: int) -> Path:
     return dst / "checkpoints" / ckpt.name
 
 
-def original_flags(run: Path) -> list:
-    """The flags that rebuild the config a run was trained with (those that differ from the
-    defaults), so that its resume passes the config check."""
-    from taichi_quad.rl.config import PPOConfig
-
-    stored = json.loads((run / "config.json").read_text())["config"]
-    defaults = dataclasses.asdict(PPOConfig())
-    out = []
-    for k, v in stored.items():
-        if k in ("resume", "run_name", "out_dir", "progress") or k not in defaults:
-            continue
-        if (tuple(v) if isinstance(v, list) else v) == defaults[k]:
-            continue
-        flag = "--" + k.replace("_", "-")
-        if isinstance(v, list):
-            out += [flag, *map(str, v)]
-        elif isinstance(v, bool):
-            out += [flag, "true" if v else "false"]
-        else:
-            out += [flag, str(v)]
-    return out
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="a folder of seed<S>/ runs (bench/time_to_success.py's --work)")
@@ -80,8 +56,8 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         ckpt = prepare(Path(args.base), work, seed, args.from_iteration)
-        cmd = [sys.executable, str(ROOT / "rl" / "ppo.py"), *original_flags(ckpt.parent.parent), "--resume", str(ckpt),
-               "--progress", "false", *args.ppo.split()]
+        cmd = [sys.executable, str(ROOT / "rl" / "ppo.py"), "--resume", str(ckpt), "--progress", "false",
+               *args.ppo.split()]
         print(f"[{time.strftime('%H:%M:%S')}] seed {seed}: {' '.join(cmd[1:])}", flush=True)
         t0 = time.time()
         with open(work / f"seed{seed}.log", "w") as f:

@@ -56,7 +56,7 @@ class PPO:
         self.opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, eps=1e-5)
         self.kl_coeff = cfg.kl_coeff
         # the parameter groups whose gradient norms are clipped (grad_clip)
-        if getattr(cfg, "grad_clip", "global") == "per_network":
+        if cfg.grad_clip == "per_network":
             value = {id(p) for p in model.v.parameters()}
             self.clip_groups = [[p for p in model.parameters() if id(p) not in value], list(model.v.parameters())]
         else:
