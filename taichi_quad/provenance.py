@@ -7,7 +7,7 @@ import platform
 import subprocess
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Tuple
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository, for an editable install
 
@@ -47,9 +47,39 @@ def gpu_name() -> Optional[str]:
         return None
 
 
+def cpu_times() -> Optional[Tuple[int, int]]:
+    """(all, steal): the CPUs' time counters from ``/proc/stat`` (Linux), in clock ticks, or
+    None elsewhere.  Steal is the time the hypervisor ran something else while this VM wanted
+    a CPU: on the shared dev box it varies from hour to hour and slows every wall-clock figure."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        if fields[0] != "cpu":
+            return None
+        vals = [int(x) for x in fields[1:9]]  # user nice system idle iowait irq softirq steal
+        return sum(vals), (vals[7] if len(vals) > 7 else 0)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def steal_fraction(since: Optional[Tuple[int, int]], now: Optional[Tuple[int, int]] = None) -> Optional[float]:
+    """The fraction of CPU time stolen by the hypervisor between two :func:`cpu_times`
+    readings (``now``: read now), or None where unknown."""
+    now = cpu_times() if now is None else now
+    if since is None or now is None or now[0] <= since[0]:
+        return None
+    return (now[1] - since[1]) / (now[0] - since[0])
+
+
+_CPU_AT_IMPORT = cpu_times()
+
+
 def provenance(**extra) -> dict:
-    """machine, commit and date (plus ``extra``) for a result file."""
-    return dict(machine=machine(), commit=git_commit(), date=time.strftime("%Y-%m-%d %H:%M:%S"), **extra)
+    """machine, commit and date (plus ``extra``) for a result file; ``cpu_steal``: the fraction
+    of CPU time the hypervisor stole since this module was imported (about the process's
+    lifetime; None where /proc/stat is missing)."""
+    return dict(machine=machine(), commit=git_commit(), date=time.strftime("%Y-%m-%d %H:%M:%S"),
+                cpu_steal=steal_fraction(_CPU_AT_IMPORT), **extra)
 
 
 def write_json(path, data: dict, indent: int = 1) -> Path:

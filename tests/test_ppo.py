@@ -168,6 +168,30 @@ def test_collect_next_values_are_values_of_the_true_next_states(tmp_path):
     assert ends > 5 and bool(buf["term"].any()) and bool(buf["trunc"].any())
 
 
+def test_rollout_and_update_run_on_their_own_torch_thread_counts(tmp_path):
+    """collect() steps the env with ``collect_threads`` torch threads and restores the update's
+    count (``torch_threads``) afterwards; 0 means min(2, CPUs)."""
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=4, rollout_steps=3, total_steps=12, progress=False,
+                        out_dir=str(tmp_path), run_name="th", hidden=(8, 8), collect_threads=1, torch_threads=2)
+    tr = ppo.Trainer(cfg)
+    assert torch.get_num_threads() == 2
+    during = []
+    step = tr.env.step
+
+    def counting_step(a):
+        during.append(torch.get_num_threads())
+        return step(a)
+
+    tr.env.step = counting_step
+    tr.update(tr.collect()[0])
+    assert during == [1, 1, 1] and torch.get_num_threads() == 2
+    tr.collect_threads = 2
+    tr.collect()
+    assert during[3:] == [2, 2, 2]
+    with pytest.raises(ValueError, match="collect_threads"):
+        ppo.PPOConfig(env_id="Countdown-v0", collect_threads=-1).validate()
+
+
 def _quad_cfg(tmp_path, name, total, **kw):
     base = dict(env_id="TaichiQuad-v0", envs=8, rollout_steps=8, total_steps=total, progress=False,
                 out_dir=str(tmp_path), run_name=name, checkpoint_every=2, hidden=(32, 32))
@@ -179,7 +203,7 @@ def _params(model):
     return torch.cat([p.detach().flatten() for p in model.parameters()])
 
 
-TIMING = ("wall_s", "collect_s", "update_s", "steps_per_s")
+TIMING = ("wall_s", "collect_s", "update_s", "steps_per_s", "cpu_steal")
 
 
 def _same_rows(a, b):

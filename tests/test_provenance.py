@@ -19,3 +19,13 @@ def test_bench_parser_shares_arch_and_out():
     ap = provenance.bench_parser("doc", "bench/results/x.json")
     args = ap.parse_args(["--arch", "cpu"])
     assert args.arch == "cpu" and args.out == "bench/results/x.json"
+
+
+def test_cpu_steal_is_the_stolen_share_of_cpu_time_between_two_readings():
+    assert provenance.steal_fraction((1000, 50), (1400, 150)) == 0.25
+    assert provenance.steal_fraction(None, (1400, 150)) is None
+    assert provenance.steal_fraction((1400, 150), (1400, 150)) is None  # no time passed
+    now = provenance.cpu_times()
+    if now is not None:  # Linux: /proc/stat
+        assert now[0] > 0 and 0 <= now[1] <= now[0]
+        assert 0.0 <= provenance.provenance()["cpu_steal"] <= 1.0

@@ -24,7 +24,8 @@ CKPT_VERSION = 1
 # resume with it, and the other way round; the late-training schedules and the gradient clipping's
 # grouping, which keep no state, may be switched at a resume)
 RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir", "select_every",
-                     "select_episodes", "desired_kl_final", "std_final", "anneal_from", "grad_clip"}
+                     "select_episodes", "desired_kl_final", "std_final", "anneal_from", "grad_clip",
+                     "torch_threads", "collect_threads"}
 
 
 def _atomic_save(obj, path: Path) -> Path:

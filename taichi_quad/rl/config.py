@@ -43,6 +43,11 @@ class PPOConfig:
     total_steps: int = 6_144_000  # 500 iterations of 512 x 24, ~5 min on the 2-core dev box (docs/throughput.md)
     seed: int = 0
     arch: str = "cpu"
+    # torch threads for the update (0: min(2, CPUs)) and while collecting and evaluating: the
+    # policy's forward passes between Taichi kernels run faster on one thread, as libgomp's
+    # spinning workers and Taichi's compete for the cores (docs/throughput.md, "Torch threads")
+    torch_threads: int = 0
+    collect_threads: int = 1
     # rollout
     rollout_steps: int = 24  # steps per env per iteration
     train_batch: int = 0  # if > 0: rollout_steps = ceil(train_batch / envs) (RLlib semantics)
@@ -103,6 +108,9 @@ class PPOConfig:
     def validate(self):
         if self.preset not in PRESETS:
             raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
+        if self.torch_threads < 0 or self.collect_threads < 0:
+            raise ValueError(f"torch_threads and collect_threads must be >= 0 (0: min(2, CPUs)), got "
+                             f"{self.torch_threads} and {self.collect_threads}")
         for name in ("envs", "total_steps", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1")

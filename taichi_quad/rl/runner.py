@@ -8,6 +8,7 @@ A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
 normalisation uses running statistics (saved in checkpoints); truncated episodes are
 bootstrapped from V(final_obs).
 """
+import contextlib
 import copy
 import dataclasses
 import json
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..provenance import git_commit
+from ..provenance import cpu_times, git_commit, steal_fraction
 from .algorithm import PPO
 from .checkpoint import find_resumable, load_checkpoint, policy_weights, save_checkpoint
 from .config import PPOConfig, parse_config
@@ -43,6 +44,24 @@ def process_start_time() -> float:
         return _T_FALLBACK
 
 
+def default_threads() -> int:
+    """Torch threads when a config says 0: min(2, CPUs)."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run the block with ``n`` torch (OpenMP / MKL) threads, then restore the previous count."""
+    old = torch.get_num_threads()
+    if n != old:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n != old:
+            torch.set_num_threads(old)
+
+
 _T_FALLBACK = time.time()
 _T_PROCESS = process_start_time()  # wall-clock origin of this process (metrics' wall_s counts from here)
 
@@ -59,7 +78,11 @@ class Trainer:
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+        # the update's matmuls use torch_threads; the rollout's small forward passes between
+        # Taichi kernels use collect_threads (1 by default: docs/throughput.md, "Torch threads")
+        self.update_threads = cfg.torch_threads or default_threads()
+        self.collect_threads = cfg.collect_threads or default_threads()
+        torch.set_num_threads(self.update_threads)
         self.env = make_env(cfg)
         self.obs_dim = int(np.prod(self.env.single_observation_space.shape))
         self.act_dim = int(np.prod(self.env.single_action_space.shape))
@@ -167,11 +190,16 @@ class Trainer:
 
     def collect(self):
         """One rollout of ``steps_per_env`` steps of every env; returns (storage, mean reward terms).
+        Runs with ``collect_threads`` torch threads.
 
         V of the state after step t is V of step t + 1's observation (the normaliser and the
         networks do not change within a rollout), so it is not computed twice: one value pass
         per step, plus one for the states where an episode ended (``final_obs``) and one after
         the last step."""
+        with torch_threads(self.collect_threads):
+            return self._collect()
+
+    def _collect(self):
         cfg = self.cfg
         T, N = cfg.steps_per_env, cfg.envs
         buf = RolloutStorage(T, N, self.obs_dim, self.act_dim)
@@ -289,6 +317,7 @@ class Trainer:
         try:
             while self.iteration < n_iter and not interrupted["flag"]:
                 t0 = time.perf_counter()
+                c0 = cpu_times()
                 self._iter_progress = self.progress  # the schedules' clock for this whole iteration
                 self.apply_schedules()
                 buf, terms = self.collect()
@@ -300,10 +329,12 @@ class Trainer:
                 if self.selector is not None and self.iteration % cfg.select_every == 0:
                     # before this iteration's row and checkpoints, so that both include the result
                     # (and its time: wall_s below is when this iteration's best was known)
-                    sel = self.selector.evaluate(self.policy_model, self.norm, self.iteration)
+                    with torch_threads(self.collect_threads):
+                        sel = self.selector.evaluate(self.policy_model, self.norm, self.iteration)
                 w = self.ep_window
                 m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
+                         cpu_steal=steal_fraction(c0),
                          lr=self.lr, kl_coeff=self.kl_coeff,
                          **({"log_std_max": self.model.log_std_max} if cfg.std_final > 0 else {}),
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
