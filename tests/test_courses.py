@@ -2,6 +2,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import taichi_quad as tq
 from taichi_quad.courses import COURSES, course_config, generate_courses
@@ -108,12 +109,23 @@ def test_evaluation_ignores_the_curriculum_and_takes_a_course(f32):
         seen.update(kw)
         orig(self, *a, **kw)
 
+    threads = []  # the policy acts on one torch thread (rl/threads.py); the count is restored after
+    orig_act = ev.act
+
+    def counting_act(*a, **kw):
+        threads.append(torch.get_num_threads())
+        return orig_act(*a, **kw)
+
     tq.QuadVecEnv.__init__ = spy
+    ev.act = counting_act
+    torch.set_num_threads(2)
     try:
         ev.run_episodes(cfg, model, None, True, 2, seed=11, course="default")
     finally:
         tq.QuadVecEnv.__init__ = orig
+        ev.act = orig_act
     assert seen["config"].curriculum is False and seen["config"].course.gap_width == tq.CourseConfig().gap_width
+    assert threads and set(threads) == {1} and torch.get_num_threads() == 2
 
 
 def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):

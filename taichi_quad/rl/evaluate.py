@@ -20,6 +20,7 @@ from .checkpoint import load_checkpoint, policy_weights
 from .config import PPOConfig
 from .env import env_kwargs
 from .networks import ActorCritic, RunningNorm
+from .threads import torch_threads
 
 EVAL_SEED_BASE = 2**20
 VALIDATION_SEED_BASE = EVAL_SEED_BASE + 1000  # validation courses: choosing and comparing, never testing
@@ -88,13 +89,15 @@ def make_eval_env(cfg, rough: bool, episodes: int, course: str = ""):
 
 
 def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course: str = "", env=None,
-                 actions: str = "mean"):
+                 actions: str = "mean", threads: int = 1):
     """``episodes`` episodes, one per env, on fresh courses from ``seed``: the config's course
     preset (or ``course``), at full difficulty (never the curriculum's levels).
     ``env``: an env from :func:`make_eval_env` with the same arguments, reused (reset with
     ``seed``, so the courses and results are those of a new env); None builds one.
     ``actions``: "mean" (the deterministic policy, the paper's test) or "sample" (actions drawn
-    from the policy's Gaussian as in training, the noise seeded by ``seed``)."""
+    from the policy's Gaussian as in training, the noise seeded by ``seed``).  ``threads``: torch
+    threads for the policy's forward passes (1: they alternate with Taichi kernels, and one thread
+    is faster there, :mod:`~taichi_quad.rl.threads`; 0: min(2, CPUs)); restored afterwards."""
     if actions not in ACTIONS:
         raise ValueError(f"actions: expected one of {ACTIONS}, got {actions!r}")
     gen = torch.Generator().manual_seed(seed) if actions == "sample" else None
@@ -107,6 +110,18 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
     terrains = [env.course(i) for i in range(episodes)]  # before any autoreset replaces them
     done = np.zeros(episodes, bool)
     res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
+    with torch_threads(threads):
+        _run(env, model, norm, obs, gen, done, res)
+    speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
+    failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
+    for i in np.nonzero(res["success"] == 0)[0]:
+        failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
+    return dict(episodes=episodes, actions=actions, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
+                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
+
+
+def _run(env, model, norm, obs, gen, done, res):
+    """Step ``env`` with the policy until every env's first episode ended, filling ``res``."""
     while not done.all():
         obs, r, term, trunc, info = env.step(act(model, norm, obs, gen))
         ended = (term | trunc) & ~done
@@ -118,16 +133,10 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
             res["steps"][ended] = fi["episode_length"][ended]
             res["x"][ended] = fi["x"][ended]
             done |= ended
-    speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
-    failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
-    for i in np.nonzero(res["success"] == 0)[0]:
-        failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
-    return dict(episodes=episodes, actions=actions, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
-                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
 
 
 def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = "", envs=None,
-                 actions: str = "mean") -> dict:
+                 actions: str = "mean", threads: int = 1) -> dict:
     """:func:`run_episodes` on ``episodes`` rough courses from seed ``seed_base`` and as many flat
     ones from ``seed_base + 1``: {"rough": result, "flat": result}.  ``envs``: a dict that keeps
     the two envs (keyed by ``rough``) for later calls with the same arguments (building one
@@ -140,7 +149,7 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
                 envs[rough] = make_eval_env(cfg, rough, episodes, course)
             env = envs[rough]
         out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, course=course,
-                                                         env=env, actions=actions)
+                                                         env=env, actions=actions, threads=threads)
     return out
 
 

@@ -8,7 +8,6 @@ A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
 normalisation uses running statistics (saved in checkpoints); truncated episodes are
 bootstrapped from V(final_obs).
 """
-import contextlib
 import copy
 import dataclasses
 import json
@@ -29,6 +28,7 @@ from .config import PPOConfig, parse_config
 from .env import make_env
 from .networks import LOG_STD_MAX, ActorCritic, RunningNorm
 from .storage import RolloutStorage
+from .threads import default_threads, torch_threads
 
 
 def process_start_time() -> float:
@@ -42,24 +42,6 @@ def process_start_time() -> float:
         return btime + ticks / os.sysconf("SC_CLK_TCK")
     except Exception:
         return _T_FALLBACK
-
-
-def default_threads() -> int:
-    """Torch threads when a config says 0: min(2, CPUs)."""
-    return max(1, min(2, os.cpu_count() or 1))
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """Run the block with ``n`` torch (OpenMP / MKL) threads, then restore the previous count."""
-    old = torch.get_num_threads()
-    if n != old:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        if n != old:
-            torch.set_num_threads(old)
 
 
 _T_FALLBACK = time.time()
@@ -329,8 +311,7 @@ class Trainer:
                 if self.selector is not None and self.iteration % cfg.select_every == 0:
                     # before this iteration's row and checkpoints, so that both include the result
                     # (and its time: wall_s below is when this iteration's best was known)
-                    with torch_threads(self.collect_threads):
-                        sel = self.selector.evaluate(self.policy_model, self.norm, self.iteration)
+                    sel = self.selector.evaluate(self.policy_model, self.norm, self.iteration, threads=self.collect_threads)
                 w = self.ep_window
                 m = dict(iteration=self.iteration, global_step=self.global_step, wall_s=self.wall_s(),
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),

@@ -43,16 +43,17 @@ class Selector:
     def load_state_dict(self, d):
         self.best = None if d is None else dict(d)
 
-    def evaluate(self, model, norm, iteration: int) -> dict:
-        """Evaluate ``model`` (with the observation normaliser ``norm``) on the selection courses;
-        returns the row for the metrics log, ``new_best`` saying whether it is the best so far."""
+    def evaluate(self, model, norm, iteration: int, threads: int = 1) -> dict:
+        """Evaluate ``model`` (with the observation normaliser ``norm``) on the selection courses,
+        with ``threads`` torch threads; returns the row for the metrics log, ``new_best`` saying
+        whether it is the best so far."""
         from .evaluate import flat_rates, run_terrains
 
         t0 = time.perf_counter()
         was_training = model.training
         model.eval()
         try:
-            res = run_terrains(self.cfg, model, norm, self.episodes, SELECTION_SEED_BASE, envs=self._envs)
+            res = run_terrains(self.cfg, model, norm, self.episodes, SELECTION_SEED_BASE, envs=self._envs, threads=threads)
         finally:
             model.train(was_training)
         row = flat_rates(res)
