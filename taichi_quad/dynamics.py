@@ -355,6 +355,13 @@ def segment_contact_law(P: ti.template(), u, v, d, n, s, s_anchor, mu):
 
 
 @ti.func
+def body_low(P: ti.template(), q, cs):
+    """The lowest y of the body's rectangle at q (pitch cosine and sine ``cs``): no body point
+    lies below it."""
+    return q[1] - ti.abs(cs[1]) * P.body_half[0] - ti.abs(cs[0]) * P.body_half[1]
+
+
+@ti.func
 def point_in_body(P: ti.template(), cs, X, w):
     """Whether world point w lies inside the body's rectangle (centre X, (cos, sin) cs)."""
     dx = w[0] - X[0]

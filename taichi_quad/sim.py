@@ -48,6 +48,9 @@ from .terrain_field import TerrainField
 
 RUNAWAY_SPEED = 1.0e4  # m/s or rad/s: any |qd| above this is a blow-up
 RUNAWAY_POS = 1.0e6  # m: |x| or |y| above this is a blow-up
+# m: the body's points skip their contact tests when its lowest point is this far above the
+# terrain's height bound (far more than the round-off between that bound and a point's own y)
+BODY_SKIP_MARGIN = 1.0e-3
 
 
 @ti.data_oriented
@@ -530,7 +533,9 @@ class Simulator:
                 Text += dT
                 Qa += dQa
                 Qk += dQk
-            for j in range(P.n_leg_points):  # contacts: knee, shin, foot
+            # contacts: knee, shin, foot (a loop, not unrolled: unrolling the leg and body points
+            # over constants doubled the kernel's compile time for ~3 % of speed)
+            for j in range(P.n_leg_points):
                 r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self.leg_pts[j], K, q, qd)
                 F, touching = self._contact(e, k * P.n_leg_points + j, p, v, P.friction, hbound)
                 if touching:
@@ -557,18 +562,26 @@ class Simulator:
             Qj[2 * k] = Qa
             Qj[2 * k + 1] = Qk
         body = 0
-        for j in range(P.n_body_points):
-            r0, p, v = dyn.body_contact_point(self.body_pts[j], cs, q, qd)
-            F, touching = self._contact(e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
-            if touching:
-                dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
-                Qb += dQb
-                Fext += F
-                Text += dT
-                body = 1
+        low = dyn.body_low(P, q, cs)
+        if low >= hbound + BODY_SKIP_MARGIN:
+            # every body point is above the terrain's bound (by more than any round-off between
+            # this bound and a point's own y): they all let go, as _contact would find
+            for j in range(P.n_body_points):
+                self._no_contact(e, N_LEGS * P.n_leg_points + j)
+        else:
+            for j in range(P.n_body_points):
+                r0, p, v = dyn.body_contact_point(self.body_pts[j], cs, q, qd)
+                F, touching = self._contact(e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
+                if touching:
+                    dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
+                    Qb += dQb
+                    Fext += F
+                    Text += dT
+                    body = 1
         if ti.static(P.body_outline):
-            if body == 0 and self._outline_touches(e, q, cs, hbound):
-                body = 1
+            if body == 0 and low < hbound:  # nested: Taichi's `and` does not short-circuit
+                if self._outline_touches(e, q, cs, hbound, c_lo, c_hi):
+                    body = 1
         return Qb, Qj, Fext, Text, feet, body
 
     @ti.func
@@ -638,7 +651,9 @@ class Simulator:
         """[lo, hi): the indices of env e's corners (sorted by x) within the legs' reach of a
         body at x, widened by how far the body can travel in ``n_ticks`` PD ticks at 100 m/s."""
         P = self.consts
-        reach = ti.static(abs(P.hips[0][0]) + P.upper_length + P.lower_length + P.segment_radius + 0.5)
+        # the legs reach further than the body's corners (the outline test scans this window too)
+        reach = ti.static(max(abs(P.hips[0][0]) + P.upper_length + P.lower_length + P.segment_radius,
+                              (P.body_half[0] ** 2 + P.body_half[1] ** 2) ** 0.5) + 0.5)
         span = reach + 100.0 * P.pd_dt * n_ticks
         n = self.terrain.n_corners[e]
         lo = n
@@ -656,33 +671,32 @@ class Simulator:
         self._release(self.seg_in, self.seg_force, e, slot)
 
     @ti.func
-    def _outline_touches(self, e, q, cs, hbound):
-        """Whether a terrain vertex (a corner or a heightfield sample) lies inside the body's
-        rectangle: the body contact its contact points can miss."""
+    def _outline_touches(self, e, q, cs, hbound, c_lo, c_hi):
+        """Whether a terrain vertex (a corner among ``[c_lo, c_hi)``, the call's window, or a
+        heightfield sample) lies inside the body's rectangle: the body contact its contact
+        points can miss.  The caller has checked that the body reaches below ``hbound``."""
         P = self.consts
         hx = ti.static(P.body_half[0])
         hy = ti.static(P.body_half[1])
-        low = q[1] - ti.abs(cs[1]) * hx - cs[0] * hy
         hit = 0
-        if low < hbound:
-            X = ti.Vector([q[0], q[1]])
-            reach = ti.abs(cs[0]) * hx + ti.abs(cs[1]) * hy
-            for c in range(self.terrain.n_corners[e]):
-                w = self.terrain.corners[e, c]
-                if ti.abs(w[0] - X[0]) <= reach:
-                    if dyn.point_in_body(P, cs, X, w):
-                        hit = 1
-            x0 = self.terrain.x0[e]
-            dx = self.terrain.dx[e]
-            i0 = ti.max(ti.cast(ti.floor((X[0] - reach - x0) / dx), ti.i32), 0)
-            i1 = ti.min(ti.cast(ti.ceil((X[0] + reach - x0) / dx), ti.i32), self.terrain.n_samples - 1)
-            for i in range(i0, i1 + 1):
-                w = ti.Vector([x0 + i * dx, self.terrain.h[e, i]])
+        X = ti.Vector([q[0], q[1]])
+        reach = ti.abs(cs[0]) * hx + ti.abs(cs[1]) * hy
+        for c in range(c_lo, c_hi):
+            w = self.terrain.corners[e, c]
+            if ti.abs(w[0] - X[0]) <= reach:
                 if dyn.point_in_body(P, cs, X, w):
-                    # a heightfield sample inside a gap is not solid
-                    d, _n = self.terrain.sdf(e, w)
-                    if d <= 1e-6:
-                        hit = 1
+                    hit = 1
+        x0 = self.terrain.x0[e]
+        dx = self.terrain.dx[e]
+        i0 = ti.max(ti.cast(ti.floor((X[0] - reach - x0) / dx), ti.i32), 0)
+        i1 = ti.min(ti.cast(ti.ceil((X[0] + reach - x0) / dx), ti.i32), self.terrain.n_samples - 1)
+        for i in range(i0, i1 + 1):
+            w = ti.Vector([x0 + i * dx, self.terrain.h[e, i]])
+            if dyn.point_in_body(P, cs, X, w):
+                # a heightfield sample inside a gap is not solid
+                d, _n = self.terrain.sdf(e, w)
+                if d <= 1e-6:
+                    hit = 1
         return hit
 
     @ti.func
