@@ -62,7 +62,7 @@ def main():
         import taichi_quad as tq
         from importlib.metadata import version
 
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # as our Trainer
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # run_iterations sets the phases' as our Trainer
         cfg = preset_config("parallel", envs=args.envs)
         env = tq.QuadVecEnv(num_envs=args.envs, autoreset_mode="same_step", **env_kwargs(cfg))
         times = rsl_rl_adapter.run_iterations(env, cfg, args.iterations)[1:]

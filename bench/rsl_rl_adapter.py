@@ -65,10 +65,21 @@ def train_cfg(ours) -> dict:
 
 def run_iterations(env, ours, iterations: int):
     """Train rsl_rl's PPO for ``iterations`` with OnPolicyRunner.learn; returns per-iteration
-    (collect_s, learn_s) as the runner measured them."""
+    (collect_s, learn_s) as the runner measured them.  Torch threads as in our trainer
+    (``ours.collect_threads`` for the rollout, ``ours.torch_threads`` for ``alg.update``), so
+    that the two trainers differ only in their code."""
     from rsl_rl.runners import OnPolicyRunner
 
+    from taichi_quad.rl.threads import torch_threads
+
     runner = OnPolicyRunner(RslQuadEnv(env), train_cfg(ours), log_dir=None, device="cpu")
+    update = runner.alg.update
+
+    def update_on_its_threads(*a, **kw):
+        with torch_threads(ours.torch_threads):
+            return update(*a, **kw)
+
+    runner.alg.update = update_on_its_threads
     times = []
     orig = runner.logger.log
 
@@ -77,5 +88,6 @@ def run_iterations(env, ours, iterations: int):
         return orig(*a, **kw)
 
     runner.logger.log = log
-    runner.learn(iterations)
+    with torch_threads(ours.collect_threads):
+        runner.learn(iterations)
     return times
