@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -113,6 +114,13 @@ def at_time_unselected(run: Path, ckpts, seconds: float):
     return done[-1] if done else None
 
 
+def training_steal(run: Path):
+    """The median share of CPU time the hypervisor stole per training iteration (the rows'
+    ``cpu_steal``), or None for runs that did not record it."""
+    v = [m["cpu_steal"] for m in metrics_rows(run).values() if m.get("cpu_steal") is not None]
+    return float(statistics.median(v)) if v else None
+
+
 def selects(run: Path) -> bool:
     """Whether the run chose checkpoints on selection courses as it trained."""
     return any("best_iteration" in m for m in metrics_rows(run).values())
@@ -179,6 +187,11 @@ def markdown(res: dict) -> str:
                          f"{100 * r['rough_success_rate']:.1f} / {100 * r['rough_fall_rate']:.1f} % | "
                          f"{100 * r['flat_success_rate']:.1f} / {100 * r['flat_fall_rate']:.1f} % | {goal} | "
                          f"{'yes' if r.get('met') else 'no'} |")
+    steal = {seed: s.get("training_cpu_steal") for seed, s in res["seeds"].items()}
+    if any(v is not None for v in steal.values()):
+        lines += ["", "CPU time stolen by the hypervisor while training (median per iteration; wall-clock figures "
+                  "from runs with much of it are not comparable): " +
+                  ", ".join(f"seed {k} {'n/a' if v is None else f'{100 * v:.0f} %'}" for k, v in steal.items()) + "."]
     lines += ["", "| at | seeds meeting the goal | median seed's success (worse terrain) | worst seed's |",
               "|---:|---:|---:|---:|"]
     for mins, s in res["summary"].items():
@@ -296,7 +309,7 @@ def main(argv=None):
             trained = json.loads((run / "config.json").read_text()).get("git_commit")
         except (OSError, ValueError):
             trained = None
-        per[str(seed)] = dict(curve=curve, at=at, trained_at_commit=trained)
+        per[str(seed)] = dict(curve=curve, at=at, trained_at_commit=trained, training_cpu_steal=training_steal(run))
     argv_s = shlex.join(sys.argv[1:] if argv is None else argv)
     res = dict(provenance(), argv=argv_s, minutes=args.minutes, at_minutes=args.at, episodes=args.episodes,
                curve_episodes=args.curve_episodes, validation_seed_base=VALIDATION, ppo_flags=ppo, actions=args.actions,

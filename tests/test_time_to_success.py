@@ -35,6 +35,22 @@ def test_goals_need_both_terrains_and_summary_takes_the_worse_one():
     assert s == dict(seeds=2, met=1, median_success=(0.95 + 0.80) / 2, worst_success=0.80)
 
 
+def test_training_steal_is_the_median_of_the_rows_and_the_report_names_it(tmp_path):
+    run = tmp_path / "seed0"
+    run.mkdir()
+    rows = [dict(iteration=i, wall_s=float(i), cpu_steal=v) for i, v in enumerate((0.1, 0.3, None, 0.2), 1)]
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert abs(tts.training_steal(run) - 0.2) < 1e-12
+    (run / "metrics.jsonl").write_text(json.dumps(dict(iteration=1, wall_s=1.0)) + "\n")  # an older run
+    assert tts.training_steal(run) is None
+    res = dict(argv="", machine="m", commit="abc1234", episodes=10, summary={},
+               seeds={"0": dict(at={}, trained_at_commit="abc1234", training_cpu_steal=0.25),
+                      "1": dict(at={}, trained_at_commit="abc1234", training_cpu_steal=None)})
+    assert "seed 0 25 %, seed 1 n/a" in tts.markdown(res)
+    res["seeds"]["0"]["training_cpu_steal"] = None
+    assert "stolen" not in tts.markdown(res)
+
+
 def test_evaluate_only_needs_the_runs(tmp_path, capsys):
     import pytest
 
