@@ -13,7 +13,6 @@ installed: ``pip install rsl-rl-lib==5.5.1``.
 """
 import argparse
 import json
-import os
 import tempfile
 from pathlib import Path
 
@@ -57,12 +56,9 @@ def main():
     except ImportError as e:
         print(f"rsl_rl: skipped ({e}); pip install rsl-rl-lib==5.5.1", flush=True)
     else:
-        import torch
-
         import taichi_quad as tq
         from importlib.metadata import version
 
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))  # run_iterations sets the phases' as our Trainer
         cfg = preset_config("parallel", envs=args.envs)
         env = tq.QuadVecEnv(num_envs=args.envs, autoreset_mode="same_step", **env_kwargs(cfg))
         times = rsl_rl_adapter.run_iterations(env, cfg, args.iterations)[1:]

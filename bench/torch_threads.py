@@ -16,7 +16,6 @@ Writes JSON (default bench/results/torch_threads.json) and prints a Markdown tab
 import statistics
 import time
 
-import numpy as np
 import torch
 
 from taichi_quad.provenance import bench_parser, bench_start, cpu_times, steal_fraction, write_json
@@ -135,5 +134,4 @@ def main():
 
 
 if __name__ == "__main__":
-    np.set_printoptions(precision=3)
     main()

@@ -580,7 +580,7 @@ class Simulator:
                     body = 1
         if ti.static(P.body_outline):
             if body == 0 and low < hbound:  # nested: Taichi's `and` does not short-circuit
-                if self._outline_touches(e, q, cs, hbound, c_lo, c_hi):
+                if self._outline_touches(e, q, cs, c_lo, c_hi):
                     body = 1
         return Qb, Qj, Fext, Text, feet, body
 
@@ -671,10 +671,10 @@ class Simulator:
         self._release(self.seg_in, self.seg_force, e, slot)
 
     @ti.func
-    def _outline_touches(self, e, q, cs, hbound, c_lo, c_hi):
+    def _outline_touches(self, e, q, cs, c_lo, c_hi):
         """Whether a terrain vertex (a corner among ``[c_lo, c_hi)``, the call's window, or a
         heightfield sample) lies inside the body's rectangle: the body contact its contact
-        points can miss.  The caller has checked that the body reaches below ``hbound``."""
+        points can miss.  The caller has checked that the body reaches below the terrain's height bound."""
         P = self.consts
         hx = ti.static(P.body_half[0])
         hy = ti.static(P.body_half[1])
