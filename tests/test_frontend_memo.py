@@ -1,0 +1,109 @@
+"""tq.init's memo of Taichi's Python frontend (taichi_quad.runtime.memoise_frontend): every text it
+serves equals the one Taichi would build, kernels compute the same, compile errors still point
+at the right line, and it can be turned off."""
+import inspect
+
+import numpy as np
+import pytest
+import taichi as ti
+
+import taichi_quad as tq
+from taichi_quad import runtime
+from taichi.lang.ast import ast_transformer_utils as atu
+from taichi.lang import kernel_impl
+
+
+@ti.func
+def _leaf(x):
+    y = x * 2.0
+    if y > 1.0:
+        y -= 1.0
+    return y
+
+
+@ti.func
+def _branch(x):
+    s = 0.0
+    for k in ti.static(range(3)):  # _leaf inlined 3 times per call site
+        s += _leaf(x + k)
+    return s
+
+
+def _kernels():
+    out = ti.field(ti.f32, shape=4)
+
+    @ti.kernel
+    def k():
+        for i in out:
+            v = _branch(ti.cast(i, ti.f32))
+            if i > 1:
+                v += _branch(v)  # a second call site of the same funcs
+            out[i] = v
+
+    return out, k
+
+
+def _reference(i):
+    leaf = lambda x: 2 * x - 1 if 2 * x > 1 else 2 * x  # noqa: E731
+    branch = lambda x: sum(leaf(x + k) for k in range(3))  # noqa: E731
+    v = branch(float(i))
+    return v + branch(v) if i > 1 else v
+
+
+def test_memo_serves_taichis_own_texts_and_the_kernel_computes_the_same():
+    tq.init(arch="cpu", offline_cache=False)
+    memo_pos = atu.ASTTransformerContext.get_pos_info
+    assert hasattr(memo_pos, "memo"), "tq.init did not install the memo"
+    calls, hits = [0], [0]
+
+    def checked(self, node):
+        before = len(memo_pos.memo)
+        text = memo_pos(self, node)
+        calls[0] += 1
+        hits[0] += len(memo_pos.memo) == before
+        assert text == runtime._ORIGINAL["pos"](self, node), (type(node).__name__, node.lineno)
+        return text
+
+    atu.ASTTransformerContext.get_pos_info = checked
+    try:
+        out, k = _kernels()
+        k()
+    finally:
+        atu.ASTTransformerContext.get_pos_info = memo_pos
+    assert calls[0] > 0 and hits[0] > calls[0] // 3, (calls, hits)  # the memo was used, and often
+    np.testing.assert_allclose(out.to_numpy(), [_reference(i) for i in range(4)], rtol=1e-6)
+    # the memoised source lines are what inspect reads, and a caller cannot edit the memo's copy
+    src, start = kernel_impl.getsourcelines(_leaf.func.func)
+    assert (src, start) == inspect.getsourcelines(_leaf.func.func)
+    src.append("junk")
+    assert kernel_impl.getsourcelines(_leaf.func.func)[0][-1] != "junk"
+
+
+@ti.func
+def _broken(x):
+    return x + no_such_name  # noqa: F821
+
+
+def _compile_error():
+    out = ti.field(ti.f32, shape=2)
+
+    @ti.kernel
+    def k():
+        for i in out:
+            out[i] = _broken(1.0) + _broken(2.0)
+
+    with pytest.raises(ti.TaichiNameError) as err:
+        k()
+    return str(err.value)
+
+
+def test_compile_errors_point_at_the_same_line_with_and_without_the_memo():
+    tq.init(arch="cpu", offline_cache=False, frontend_memo=False)
+    assert not hasattr(atu.ASTTransformerContext.get_pos_info, "memo")  # Taichi's own again
+    plain = _compile_error()
+    tq.init(arch="cpu", offline_cache=False)
+    assert hasattr(atu.ASTTransformerContext.get_pos_info, "memo")
+    memo = _compile_error()
+    line = inspect.getsourcelines(_broken.func.func)[1] + 2
+    assert f'line {line}, in _broken' in memo and "no_such_name" in memo and "^" in memo
+    assert memo == plain
