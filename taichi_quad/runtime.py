@@ -46,6 +46,15 @@ def init(arch: str = "cpu", fp64: bool = False, threads: int | None = None, debu
     ti.init(**opts)
 
 
+def shutdown() -> None:
+    """End Taichi's runtime now (``ti.reset()``): frees its fields and writes the kernels this
+    process compiled to Taichi's on-disk kernel cache.  Taichi writes that cache only when its
+    program is finalised, at ``ti.reset`` / ``ti.init`` or at a normal interpreter exit; a process
+    that is killed instead (a Ray Tune trial's worker is) loses them, and the next process
+    compiles the same kernels cold again.  Fields and envs of this runtime are unusable after."""
+    ti.reset()
+
+
 _ORIGINAL = {}
 
 

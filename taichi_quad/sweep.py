@@ -67,9 +67,6 @@ def trial(config: dict) -> None:
     from ray import tune
 
     import taichi_quad as tq
-    from taichi_quad.rl.config import parse_config
-    from taichi_quad.rl.evaluate import run_terrains
-    from taichi_quad.rl.runner import Trainer
 
     ctx = tune.get_context()
     trial_dir = Path(ctx.get_trial_dir())
@@ -100,6 +97,20 @@ def trial(config: dict) -> None:
             if (Path(d) / "metrics.jsonl").is_file():
                 shutil.copy(Path(d) / "metrics.jsonl", run_dir / "metrics.jsonl")
         argv += ["--resume", str(run_dir / "checkpoints" / "last.pt")]
+    try:
+        _train_and_evaluate(config, argv, run_dir, trial_dir, attempts)
+    finally:
+        # a trial's worker is killed, not exited: write its compiled kernels to the cache now,
+        # or every trial (and every retry) compiles them cold again (runtime.shutdown)
+        tq.runtime.shutdown()
+    shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _train_and_evaluate(config, argv, run_dir, trial_dir, attempts):
+    from taichi_quad.rl.config import parse_config
+    from taichi_quad.rl.evaluate import run_terrains
+    from taichi_quad.rl.runner import Trainer
+
     cfg = parse_config(argv)
     trainer = Trainer(cfg)
     t_start = time.time()
@@ -124,7 +135,6 @@ def trial(config: dict) -> None:
         for k in EVAL_KEYS:
             final[f"eval_{terrain}_{k}"] = float(ev[terrain][k])
     _report(final, (last, run_dir / "metrics.jsonl", attempts, trial_dir / "eval.json"))
-    shutil.rmtree(scratch, ignore_errors=True)
 
 
 # ----------------------------------------------------------------------------- the driver

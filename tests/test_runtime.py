@@ -1,7 +1,10 @@
-"""tq.init's memo of Taichi's Python frontend (taichi_quad.runtime.memoise_frontend): every text it
+"""taichi_quad.runtime: tq.init's memo of Taichi's Python frontend (memoise_frontend): every text it
 serves equals the one Taichi would build, kernels compute the same, compile errors still point
-at the right line, and it can be turned off."""
+at the right line, and it can be turned off; and shutdown(), which writes the compiled kernels to
+Taichi's cache in a process that will be killed rather than exit."""
 import inspect
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -107,3 +110,41 @@ def test_compile_errors_point_at_the_same_line_with_and_without_the_memo():
     line = inspect.getsourcelines(_broken.func.func)[1] + 2
     assert f'line {line}, in _broken' in memo and "no_such_name" in memo and "^" in memo
     assert memo == plain
+
+
+_KILLED = """
+import os, sys
+import taichi as ti
+import taichi_quad as tq
+tq.init(arch="cpu", offline_cache_file_path=sys.argv[1])
+x = ti.field(ti.f32, shape=3)
+
+@ti.kernel
+def fill():
+    for i in x:
+        x[i] = i * 0.5
+
+fill()
+assert x.to_numpy().tolist() == [0.0, 0.5, 1.0]
+if sys.argv[2] == "shutdown":
+    tq.runtime.shutdown()
+os._exit(0)  # as a killed worker: no interpreter exit, no atexit
+"""
+
+
+def _kernel_files(folder):
+    return [p for p in folder.rglob("*") if p.is_file()] if folder.exists() else []
+
+
+@pytest.mark.parametrize("shutdown", [False, True])
+def test_shutdown_writes_the_kernel_cache_of_a_process_that_is_killed(tmp_path, shutdown):
+    cache, script = tmp_path / "ticache", tmp_path / "killed.py"  # Taichi reads a kernel's source file
+    script.write_text(_KILLED)
+    r = subprocess.run([sys.executable, str(script), str(cache), "shutdown" if shutdown else "no"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    files = _kernel_files(cache)
+    if shutdown:
+        assert files and sum(p.stat().st_size for p in files) > 1000, files
+    else:  # Taichi's own behaviour, which shutdown() exists for: nothing written
+        assert not files, files
