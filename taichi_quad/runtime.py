@@ -70,7 +70,8 @@ def memoise_frontend(on: bool = True) -> bool:
     * ``ASTTransformerContext.get_pos_info(node)``, the "File ..., line N" text with a caret line
       (built with ``textwrap``) that every AST node gets as debug info: 83 k calls for 6.3 k
       distinct texts when the step kernel compiles. Memoised on what the text depends on: the
-      file, the function, its first line and indent, the node's type and extent.
+      file, the function, its first line and indent, the node's type and extent, and the text
+      of the node's first line.
     * ``inspect.getsourcelines`` / ``getsourcefile`` of each ``ti.func``, re-read and re-tokenised
       at each of its ~960 call sites. Memoised per function object.
 
@@ -98,7 +99,8 @@ def memoise_frontend(on: bool = True) -> bool:
         kind = type(node).__name__
         key = (self.file, self.lineno_offset, self.func.func.__name__, self.indent, kind, node.lineno,
                node.col_offset, node.end_lineno, node.end_col_offset,
-               node.body[0].lineno if kind in block_nodes else None)
+               node.body[0].lineno if kind in block_nodes else None,
+               self.src[node.lineno - 1])  # the node's own line: a reloaded, edited file gets new texts
         text = texts.get(key)
         if text is None:
             text = texts[key] = pos_original(self, node)
