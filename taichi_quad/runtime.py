@@ -97,10 +97,13 @@ def memoise_frontend(on: bool = True) -> bool:
 
     def get_pos_info(self, node):
         kind = type(node).__name__
-        key = (self.file, self.lineno_offset, self.func.func.__name__, self.indent, kind, node.lineno,
-               node.col_offset, node.end_lineno, node.end_col_offset,
-               node.body[0].lineno if kind in block_nodes else None,
-               self.src[node.lineno - 1])  # the node's own line: a reloaded, edited file gets new texts
+        try:
+            key = (self.file, self.lineno_offset, self.func.func.__name__, self.indent, kind, node.lineno,
+                   node.col_offset, node.end_lineno, node.end_col_offset,
+                   node.body[0].lineno if kind in block_nodes else None,
+                   self.src[node.lineno - 1])  # the node's own line: a reloaded, edited file gets new texts
+        except (AttributeError, IndexError, TypeError):  # a node without a full position: Taichi's own
+            return pos_original(self, node)
         text = texts.get(key)
         if text is None:
             text = texts[key] = pos_original(self, node)

@@ -101,8 +101,12 @@ def trial(config: dict) -> None:
         _train_and_evaluate(config, argv, run_dir, trial_dir, attempts)
     finally:
         # a trial's worker is killed, not exited: write its compiled kernels to the cache now,
-        # or every trial (and every retry) compiles them cold again (runtime.shutdown)
-        tq.runtime.shutdown()
+        # or every trial (and every retry) compiles them cold again (runtime.shutdown); a failure
+        # here must not hide the trial's own error
+        try:
+            tq.runtime.shutdown()
+        except Exception as exc:  # noqa: BLE001
+            print(f"[trial] taichi_quad.runtime.shutdown failed ({exc!r}); kernels not cached", flush=True)
     shutil.rmtree(scratch, ignore_errors=True)
 
 
