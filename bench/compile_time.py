@@ -12,14 +12,13 @@ the kernels, hence the cache's keys, unchanged, so either arm's entries serve th
 
 Writes JSON (default bench/results/compile_time.json) and prints a Markdown table.
 """
-import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 
-from taichi_quad.provenance import bench_parser, cpu_times, provenance, steal_fraction, write_report
+from taichi_quad.provenance import (bench_parser, child_result, cpu_times, provenance, run_child, steal_fraction,
+                                    write_report)
 
 
 def child(memo: bool, cache: str, envs):
@@ -42,16 +41,11 @@ def child(memo: bool, cache: str, envs):
         sim.scan()
         out["scan_s"].append(time.perf_counter() - t)
     out["process_s"] = time.perf_counter() - t0  # tq.init and the builds (not Python's start-up)
-    print("RESULT " + json.dumps(out), flush=True)
+    child_result(out)
 
 
-def run_child(memo, cache, envs):
-    cmd = [sys.executable, __file__, "--child", str(int(memo)), cache, *map(str, envs)]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
-    if r.returncode or not lines:
-        raise RuntimeError(f"child {cmd} failed ({r.returncode}):\n{r.stdout}\n{r.stderr}")
-    return json.loads(lines[-1][7:])
+def build_child(memo, cache, envs):
+    return run_child([sys.executable, __file__, "--child", str(int(memo)), cache, *map(str, envs)], timeout=1800)
 
 
 def main():
@@ -66,12 +60,12 @@ def main():
     with tempfile.TemporaryDirectory(prefix="tq_kernel_cache_") as cache_dir:
         if "warm" in args.modes:
             print("[compile_time] priming the kernel cache", flush=True)
-            run_child(True, cache_dir, args.envs)
+            build_child(True, cache_dir, args.envs)
         for r in range(args.rounds):
             for mode in args.modes:
                 for memo in ((True, False) if r % 2 == 0 else (False, True)):
                     s0 = cpu_times()
-                    out = run_child(memo, cache_dir if mode == "warm" else "off", args.envs)
+                    out = build_child(memo, cache_dir if mode == "warm" else "off", args.envs)
                     out.update(round=r, mode=mode, memo=memo, cpu_steal=steal_fraction(s0))
                     res["runs"].append(out)
                     print(f"[compile_time] round {r} {mode:4s} memo={'on ' if memo else 'off'} "
@@ -84,11 +78,11 @@ def main():
             runs = [x for x in res["runs"] if x["mode"] == mode and x["memo"] == memo]
             med[memo] = dict(process_s=statistics.median(x["process_s"] for x in runs),
                              first_step_s=statistics.median(x["step_s"][0] for x in runs))
-        ratios = [statistics.median(a["process_s"] / b["process_s"] for a, b in zip(
+        ratio = statistics.median(a["process_s"] / b["process_s"] for a, b in zip(
             [x for x in res["runs"] if x["mode"] == mode and not x["memo"]],
-            [x for x in res["runs"] if x["mode"] == mode and x["memo"]]))]
-        summary[mode] = dict(memo_on=med[True], memo_off=med[False], speedup_median=ratios[0])
-        rows.append(f"| {mode} | {med[False]['process_s']:.1f} | {med[True]['process_s']:.1f} | {ratios[0]:.2f}x "
+            [x for x in res["runs"] if x["mode"] == mode and x["memo"]]))
+        summary[mode] = dict(memo_on=med[True], memo_off=med[False], speedup_median=ratio)
+        rows.append(f"| {mode} | {med[False]['process_s']:.1f} | {med[True]['process_s']:.1f} | {ratio:.2f}x "
                     f"| {med[False]['first_step_s']:.1f} | {med[True]['first_step_s']:.1f} |")
     res["summary"] = summary
     md = "\n".join([

@@ -14,12 +14,12 @@ Writes JSON (default bench/results/trainer_startup.json) and prints a Markdown t
 import functools
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-from taichi_quad.provenance import bench_parser, cpu_times, provenance, steal_fraction, write_report
+from taichi_quad.provenance import (bench_parser, child_result, cpu_times, provenance, run_child, steal_fraction,
+                                    write_report)
 
 
 def child(memo: bool, out: str, iterations: int):
@@ -32,19 +32,13 @@ def child(memo: bool, out: str, iterations: int):
           "--select-every", str(iterations), "--checkpoint-every", str(iterations), "--out-dir", out,
           "--run-name", "run"])
     rows = [json.loads(line) for line in (Path(out) / "run" / "metrics.jsonl").read_text().splitlines()]
-    print("RESULT " + json.dumps(dict(first_iteration_wall_s=rows[0]["wall_s"], select_s=rows[-1]["select_s"],
-                                      end_wall_s=rows[-1]["wall_s"],
-                                      iteration_s=[x["collect_s"] + x["update_s"] for x in rows])), flush=True)
+    child_result(dict(first_iteration_wall_s=rows[0]["wall_s"], select_s=rows[-1]["select_s"],
+                      end_wall_s=rows[-1]["wall_s"], iteration_s=[x["collect_s"] + x["update_s"] for x in rows]))
 
 
-def run_child(memo, iterations):
+def train_child(memo, iterations):
     with tempfile.TemporaryDirectory(prefix="tq_startup_") as out:
-        cmd = [sys.executable, __file__, "--child", str(int(memo)), out, str(iterations)]
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
-    if r.returncode or not lines:
-        raise RuntimeError(f"child {cmd} failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
-    return json.loads(lines[-1][7:])
+        return run_child([sys.executable, __file__, "--child", str(int(memo)), out, str(iterations)], timeout=3600)
 
 
 def main():
@@ -56,11 +50,11 @@ def main():
         ap.error("--arch: this bench times CPU start-up only")
     res = dict(provenance(arch="cpu"), iterations=args.iterations, rounds=args.rounds, runs=[])
     print("[trainer_startup] priming the kernel cache", flush=True)
-    run_child(True, args.iterations)
+    train_child(True, args.iterations)
     for r in range(args.rounds):
         for memo in ((True, False) if r % 2 == 0 else (False, True)):
             s0 = cpu_times()
-            out = run_child(memo, args.iterations)
+            out = train_child(memo, args.iterations)
             out.update(round=r, memo=memo, cpu_steal=steal_fraction(s0))
             res["runs"].append(out)
             print(f"[trainer_startup] round {r} memo={'on ' if memo else 'off'}: first iteration at "

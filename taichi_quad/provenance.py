@@ -103,6 +103,25 @@ def write_report(path, data: dict, md: str) -> Path:
     return path
 
 
+_CHILD_RESULT = "RESULT "
+
+
+def child_result(data: dict) -> None:
+    """Print a benchmark's child process's result, one JSON line that :func:`run_child` reads."""
+    print(_CHILD_RESULT + json.dumps(data), flush=True)
+
+
+def run_child(cmd, timeout: float) -> dict:
+    """Run a benchmark's child process ``cmd`` (a fresh interpreter: cold imports, its own
+    Taichi runtime) and return the last result it printed with :func:`child_result`; a non-zero
+    exit or no result raises, with the ends of its output."""
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith(_CHILD_RESULT)]
+    if r.returncode or not lines:
+        raise RuntimeError(f"child {cmd} failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+    return json.loads(lines[-1][len(_CHILD_RESULT):])
+
+
 def bench_parser(doc: str, out: str) -> argparse.ArgumentParser:
     """The shared start of a benchmark's command line: ``--arch cpu|gpu`` and ``--out``."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -29,3 +29,16 @@ def test_cpu_steal_is_the_stolen_share_of_cpu_time_between_two_readings():
     if now is not None:  # Linux: /proc/stat
         assert now[0] > 0 and 0 <= now[1] <= now[0]
         assert 0.0 <= provenance.provenance()["cpu_steal"] <= 1.0
+
+
+def test_run_child_returns_the_childs_last_result_and_raises_on_failure():
+    import sys
+
+    import pytest
+
+    say = "from taichi_quad.provenance import child_result as r; print('noise'); r(dict(a=1)); r(dict(a=2, b=[1.5]))"
+    assert provenance.run_child([sys.executable, "-c", say], timeout=120) == dict(a=2, b=[1.5])
+    with pytest.raises(RuntimeError, match="boom"):
+        provenance.run_child([sys.executable, "-c", "raise SystemExit('boom')"], timeout=120)
+    with pytest.raises(RuntimeError, match="failed \\(0\\)"):  # exited well but printed no result
+        provenance.run_child([sys.executable, "-c", "print('no result')"], timeout=120)
