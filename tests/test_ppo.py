@@ -310,6 +310,22 @@ def test_reward_and_env_overrides_reach_the_env():
     assert ec.lidar.max_range == 25.0 and ec.model.kp == tq.ModelConfig().kp and ec.course.n_obstacles == 5
 
 
+def test_train_course_kw_changes_the_training_course_only():
+    from taichi_quad.rl.env import env_kwargs
+    from taichi_quad.rl.evaluate import eval_env_config
+
+    cfg = ppo.PPOConfig(env_kw="course.gap_depth=6", train_course_kw="n_obstacles=7, p_gap=0.6")
+    cfg.validate()
+    train = env_kwargs(cfg, training=True)["config"].course
+    assert (train.n_obstacles, train.p_gap, train.gap_depth) == (7, 0.6, 6.0)  # on top of env_kw's
+    for course in (cfg.env_config().course, env_kwargs(cfg)["config"].course, eval_env_config(cfg, True).course):
+        assert (course.n_obstacles, course.p_gap, course.gap_depth) == (5, 0.5, 6.0)  # selection, evaluation
+    with pytest.raises(ValueError, match="train_course_kw: unknown key 'n_obstacle'"):
+        ppo.PPOConfig(train_course_kw="n_obstacle=7").validate()
+    with pytest.raises(ValueError, match="n_obstacles"):
+        ppo.PPOConfig(train_course_kw="n_obstacles=-1").validate()
+
+
 def tq_paper_kp():
     return tq.ModelConfig.paper().kp
 

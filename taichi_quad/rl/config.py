@@ -40,6 +40,10 @@ class PPOConfig:
     gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
     course: str = ""  # taichi_quad only: course preset ("default", "challenging"); "" = the env id's
     curriculum: bool = False  # taichi_quad only: terrain curriculum (per-env difficulty levels)
+    # taichi_quad only: CourseConfig overrides for the *training* env alone, "key=value,..."
+    # (e.g. "n_obstacles=7": denser obstacles to learn from); the selection courses and every
+    # evaluation keep the course that course / env_kw describe, as the curriculum does
+    train_course_kw: str = ""
     total_steps: int = 6_144_000  # 500 iterations of 512 x 24, ~5 min on the 2-core dev box (docs/throughput.md)
     seed: int = 0
     arch: str = "cpu"
@@ -135,7 +139,7 @@ class PPOConfig:
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ValueError("gamma in (0, 1], lam in [0, 1]")
         if self.is_taichi_quad:
-            self.env_config()  # raises ValueError on a bad reward, gains, reward_kw or env_kw
+            self.env_config(training=True)  # raises ValueError on a bad reward, gains, reward_kw, env_kw or train_course_kw
 
     @property
     def course_name(self) -> str:
@@ -146,12 +150,22 @@ class PPOConfig:
 
         return ENV_IDS.get(self.env_id, {}).get("course", "default")
 
-    def env_config(self):
-        """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe."""
+    def env_config(self, training: bool = False):
+        """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe; with
+        ``training``, the training env's (``train_course_kw`` applied to its course)."""
         from ..envs.config import EnvConfig
 
+        env_kw = self.env_kw
+        if training and self.train_course_kw.strip():
+            from ..envs.config import _override_keys, parse_kv
+
+            course_keys = {k.split(".", 1)[1] for k in _override_keys() if k.startswith("course.")}
+            parse_kv(self.train_course_kw, course_keys, "train_course_kw")  # its own error for a bad key
+            # then the same parser as env_kw's course.* keys, applied after them
+            extra = [f"course.{item.strip()}" for item in self.train_course_kw.split(",") if item.strip()]
+            env_kw = ",".join([k for k in (env_kw,) if k.strip()] + extra)
         cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                       reward_kw=self.reward_kw, env_kw=self.env_kw, course=self.course_name)
+                                       reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
         return cfg.replace(curriculum=True) if self.curriculum else cfg
 
     @property

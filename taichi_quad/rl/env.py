@@ -5,11 +5,12 @@ import gymnasium as gym
 from .config import PPOConfig
 
 
-def env_kwargs(cfg: PPOConfig) -> dict:
-    """The taichi_quad env's constructor kwargs for this config (training and evaluation).
-    ``course=None`` keeps the config's course (which already holds the env id's preset and the
-    ``course.*`` overrides) where the registered id would impose its own."""
-    return dict(config=cfg.env_config(), course=None)
+def env_kwargs(cfg: PPOConfig, training: bool = False) -> dict:
+    """The taichi_quad env's constructor kwargs for this config: evaluation's, or with
+    ``training`` the training env's (``train_course_kw`` applied).  ``course=None`` keeps the
+    config's course (which already holds the env id's preset and the ``course.*`` overrides)
+    where the registered id would impose its own."""
+    return dict(config=cfg.env_config(training=training), course=None)
 
 
 def make_env(cfg: PPOConfig):
@@ -26,7 +27,7 @@ def make_env(cfg: PPOConfig):
             warnings.filterwarnings("ignore", message=".*is out of date.*")
             # SAME_STEP: the trainer bootstraps truncated episodes from infos["final_obs"] and wastes no step
             return gym.make_vec(cfg.env_id, num_envs=cfg.envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
-                                **env_kwargs(cfg))
+                                **env_kwargs(cfg, training=True))
     # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
     env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
                        vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))
