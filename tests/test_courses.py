@@ -128,6 +128,27 @@ def test_evaluation_ignores_the_curriculum_and_takes_a_course(f32):
     assert threads and set(threads) == {1} and torch.get_num_threads() == 2
 
 
+def test_rough_and_flat_side_by_side_give_the_separate_evaluations_results(f32):
+    """run_terrains runs both terrains in one batch; its numbers are those of run_episodes on each
+    terrain alone (mean and sampled actions), and a kept env gives them again."""
+    from taichi_quad.rl.config import PPOConfig
+    from taichi_quad.rl.evaluate import make_eval_env, run_episodes, run_terrains
+    from taichi_quad.rl.networks import ActorCritic
+
+    torch.manual_seed(0)
+    cfg = PPOConfig(envs=4, env_kw="max_episode_steps=40")
+    model = ActorCritic(44, 8, (8,), False, -1.0)
+    single = {rough: make_eval_env(cfg, rough, 3) for rough in (True, False)}
+    envs = {}  # run_terrains keeps its one env of 6 here
+    for actions in ("mean", "sample"):
+        alone = {name: run_episodes(cfg, model, None, rough, 3, seed=31 + k, env=single[rough], actions=actions)
+                 for k, (name, rough) in enumerate((("rough", True), ("flat", False)))}
+        assert run_terrains(cfg, model, None, 3, 31, envs=envs, actions=actions) == alone
+        assert run_terrains(cfg, model, None, 3, 31, envs=envs, actions=actions) == alone
+        assert alone["rough"]["mean_progress"] != alone["flat"]["mean_progress"]
+    assert len(envs) == 1 and next(iter(envs.values())).num_envs == 6
+
+
 def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):
     """run_episodes(env=...) resets the env with the seed: a call after another seed's gives the
     same results as the first call on the freshly built env (what env=None does)."""

@@ -307,6 +307,49 @@ def test_blowup_in_one_env_resets_it_and_flags_it(env3):
     assert not info["blowup"].any()
 
 
+def test_start_conditions_replay_a_seeded_reset(env3):
+    """start_conditions(config, seed, n) are the courses and pushes reset(seed=seed) installs, and
+    reset(options=dict(courses=..., pushes=...)) replays that reset's trajectory exactly."""
+    from taichi_quad.envs import start_conditions
+
+    env = env3
+    courses, pushes = start_conditions(env.config, 78, 3)
+    rng = np.random.default_rng(3)
+    acts = [np.clip(env.stance_action + rng.uniform(-0.2, 0.2, (3, 8)), -1, 1).astype(np.float32) for _ in range(20)]
+
+    def run(**reset_kw):
+        obs, _ = env.reset(**reset_kw)
+        out = [obs]
+        for a in acts:
+            obs, r, term, trunc, _ = env.step(a)
+            assert not (term | trunc).any()  # no autoreset: it would draw from the env's own pool
+            out += [obs, np.repeat(r[:, None], 44, 1).astype(np.float32)]
+        return np.stack(out)
+
+    obs, _ = env.reset(seed=78)
+    got = env.courses()
+    for f in ("heights", "x0", "dx", "n_boxes", "n_gaps", "end_x"):
+        assert np.array_equal(getattr(got, f), getattr(courses, f)), f
+    assert np.allclose(env.sim.body_force.to_numpy()[:, 0], pushes, rtol=1e-6)
+    seeded = run(seed=78)
+    assert np.array_equal(run(seed=1, options=dict(courses=courses, pushes=pushes)), seeded)
+    assert not np.array_equal(run(seed=1), seeded)
+    for bad, match in ((dict(courses=courses.rows(slice(0, 2))), "2 courses for 3 envs"),
+                       (dict(courses="flat"), "TerrainBatch"), (dict(pushes=[0.0, np.nan, 0.0]), "finite"),
+                       (dict(pushes=np.zeros(2)), "3 finite")):
+        with pytest.raises(ValueError, match=match):
+            env.reset(options=bad)
+    with pytest.raises(ValueError, match="curriculum"):
+        start_conditions(env.config.replace(curriculum=True), 78, 3)
+    # with a mask: one row per env reset, the others keep their courses
+    before = env.courses()
+    env.reset(options=dict(reset_mask=np.array([False, True, False]), courses=courses.rows([2]), pushes=[5.0]))
+    after = env.courses()
+    assert np.array_equal(after.heights[1], courses.heights[2]) and after.end_x[1] == courses.end_x[2]
+    assert np.array_equal(after.heights[[0, 2]], before.heights[[0, 2]])
+    assert env.sim.body_force.to_numpy()[1, 0] == 5.0
+
+
 def test_same_seed_same_trajectory():
     """reset(seed) reproduces courses, pushes and trajectories (one env, reset three times)."""
     env = tq.QuadVecEnv(num_envs=4, max_episode_steps=20, autoreset_mode="same_step")

@@ -19,7 +19,7 @@ from .config import EnvConfig
 from .layout import ACTION_DIM, OBS_DIM, OBS_LAYOUT, OBS_NAMES, action_to_targets, obs_index, targets_to_action
 from .rewards import RewardConfig, make_reward
 from .single import QuadEnv
-from .vector import QuadVecEnv
+from .vector import QuadVecEnv, start_conditions
 
 ENV_IDS = {"TaichiQuad-v0": dict(rough=True), "TaichiQuadFlat-v0": dict(rough=False),
            "TaichiQuad-v1": dict(rough=True, course="challenging"),
@@ -36,4 +36,4 @@ def register_envs():
 register_envs()
 
 __all__ = ["QuadEnv", "QuadVecEnv", "EnvConfig", "RewardConfig", "make_reward", "OBS_LAYOUT", "OBS_NAMES", "OBS_DIM",
-           "ACTION_DIM", "obs_index", "action_to_targets", "targets_to_action", "ENV_IDS"]
+           "ACTION_DIM", "obs_index", "action_to_targets", "targets_to_action", "ENV_IDS", "start_conditions"]

@@ -99,6 +99,22 @@ def _autoreset_mode(mode, autoreset: bool) -> AutoresetMode:
                      f"name), got {mode!r}")
 
 
+def start_conditions(config: EnvConfig, seed: int, n: int):
+    """(courses, pushes): the :class:`TerrainBatch` of ``n`` courses and the (n,) first-step
+    pushes (N) that ``reset(seed=seed)`` installs in a :class:`QuadVecEnv` of ``n`` envs with
+    ``config`` (the same random draws in the same order; no env is built).  Give them to
+    another env's ``reset(options={"courses": ..., "pushes": ...})`` to replay those starts
+    there, e.g. two configs' starts side by side in one batch.  ``tests/test_env.py`` checks
+    them against an env's reset."""
+    from gymnasium.utils import seeding
+
+    if config.curriculum:
+        raise ValueError("start_conditions: the curriculum draws each env's course at its level; use curriculum=False")
+    rng, _ = seeding.np_random(seed)  # what VectorEnv.reset(seed=...) seeds np_random with
+    courses = CoursePool(rng, config.course, size=config.pool_size).take(n)  # QuadVecEnv._make_pools + _take_courses
+    return courses, rng.uniform(-config.init_force, config.init_force, n)  # then _reset_idx's pushes
+
+
 class QuadVecEnv(VectorEnv):
     """``num_envs`` quadrupeds in one object (see the module docstring for the contract)."""
 
@@ -168,11 +184,20 @@ class QuadVecEnv(VectorEnv):
     # ------------------------------------------------------------------
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         """Reset every env onto a fresh course, or with ``options={"reset_mask": mask}`` (a
-        boolean (num_envs,) array) only the masked envs, the others left as they are."""
+        boolean (num_envs,) array) only the masked envs, the others left as they are.
+
+        ``options["courses"]`` (a :class:`TerrainBatch`, one row per env reset) puts those envs
+        on these courses instead of fresh random ones, and ``options["pushes"]`` ((n,) N) gives
+        their horizontal pushes during the first step instead of random ones; the random draws
+        they replace are not made.  With :func:`start_conditions` this replays what a reset
+        with a seed gives another env (``rl/evaluate.py`` runs rough and flat courses in one
+        batch this way).  Later autoresets draw fresh courses as usual."""
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
+        courses = options.pop("courses", None)
+        pushes = options.pop("pushes", None)
         if options:
-            raise ValueError(f"reset: unknown options {sorted(options)} (known: reset_mask)")
+            raise ValueError(f"reset: unknown options {sorted(options)} (known: reset_mask, courses, pushes)")
         if mask is not None:
             mask = np.asarray(mask)
             if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
@@ -180,6 +205,8 @@ class QuadVecEnv(VectorEnv):
                                  f"got {mask.dtype} {mask.shape}")
             if not self._ready:
                 raise RuntimeError("reset_mask: call reset() without a mask first")
+        # checked before anything changes: a bad option leaves the env as it was
+        courses, pushes = self._check_start(courses, pushes, self.num_envs if mask is None else int(mask.sum()))
         super().reset(seed=seed)
         if seed is not None or self._pool is None:
             self._make_pools()
@@ -187,19 +214,34 @@ class QuadVecEnv(VectorEnv):
         ids = np.arange(self.num_envs) if mask is None else np.nonzero(mask)[0]
         self._pending[ids] = False
         self._ready = True
-        obs = (self._reset_and_observe(None) if mask is None else self._reset_and_observe(ids)).copy()
+        obs = self._reset_and_observe(None if mask is None else ids, courses, pushes).copy()
         m = np.ones(self.num_envs, bool) if mask is None else mask.copy()
         info = {"x": self._q[:, 0].copy(), "_x": m}
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    def _reset_and_observe(self, ids):
-        """Reset envs ``ids`` (all if None) onto fresh courses and observe them anew."""
+    def _check_start(self, courses, pushes, n):
+        """reset()'s ``courses`` and ``pushes`` options, checked for ``n`` envs (None: drawn)."""
+        if courses is not None:
+            if not isinstance(courses, TerrainBatch):
+                raise ValueError(f"reset: options['courses'] must be a TerrainBatch, got {type(courses).__name__}")
+            if courses.n != n:
+                raise ValueError(f"reset: options['courses'] has {courses.n} courses for {n} envs to reset")
+            courses = self._fit(courses)  # padded to the simulator's capacities (raises beyond them)
+        if pushes is not None:
+            pushes = np.asarray(pushes, dtype=np.float64)
+            if pushes.shape != (n,) or not np.all(np.isfinite(pushes)):
+                raise ValueError(f"reset: options['pushes'] must be {n} finite forces (N), got shape {pushes.shape}")
+        return courses, pushes
+
+    def _reset_and_observe(self, ids, courses=None, pushes=None):
+        """Reset envs ``ids`` (all if None) onto fresh courses (or ``courses``, with ``pushes``)
+        and observe them anew."""
         if ids is None:
-            self._reset_idx(np.arange(self.num_envs))
+            self._reset_idx(np.arange(self.num_envs), courses, pushes)
             return self._observe(self.sim.lidar())
-        self._reset_idx(ids)
+        self._reset_idx(ids, courses, pushes)
         return self._observe(self.sim.lidar(env_ids=ids), rows=ids)
 
     def _make_pools(self):
@@ -250,17 +292,22 @@ class QuadVecEnv(VectorEnv):
         NEXT_STEP: the next ``step`` resets them).  All False in SAME_STEP mode."""
         return self._pending.copy()
 
-    def _reset_idx(self, ids):
+    def _reset_idx(self, ids, courses=None, pushes=None):
         if len(ids) == 0:
             return
-        batch = self._take_courses(ids)
+        if courses is None:
+            batch = self._take_courses(ids)
+        else:
+            batch = courses
+            self.sim.set_terrain(batch, ids)
         if self._terrain is None:
             self._terrain = TerrainBatch.stack([batch[0]] * self.num_envs, n_samples=batch.heights.shape[1],
                                                max_boxes=batch.boxes.shape[1], max_gaps=batch.gaps.shape[1])
         for f in _TERRAIN_FIELDS:
             getattr(self._terrain, f)[ids] = getattr(batch, f)
         force = np.zeros((len(ids), 3))
-        force[:, 0] = self.np_random.uniform(-self.config.init_force, self.config.init_force, len(ids))
+        force[:, 0] = (self.np_random.uniform(-self.config.init_force, self.config.init_force, len(ids))
+                       if pushes is None else pushes)
         stance = np.tile(self.stance, (len(ids), 1))
         self.sim.reset_envs(ids, stance, targets=stance[:, 3:], body_force=force)
         self._q[ids] = self.stance
@@ -269,6 +316,15 @@ class QuadVecEnv(VectorEnv):
         self._push[ids] = True
         self._t[ids] = 0
         self._ret[ids] = 0.0
+
+    def _fit(self, batch: TerrainBatch) -> TerrainBatch:
+        """``batch`` padded to this env's terrain capacities (the simulator's)."""
+        t = self.sim.terrain
+        if batch.heights.shape[1] == t.n_samples and batch.boxes.shape[1] == t.max_boxes and \
+                batch.gaps.shape[1] == t.max_gaps:
+            return batch
+        return TerrainBatch.stack([batch[i] for i in range(batch.n)], n_samples=t.n_samples, max_boxes=t.max_boxes,
+                                  max_gaps=t.max_gaps)
 
     def _observe(self, lidar, rows=slice(None)) -> np.ndarray:
         """Fill the observation rows ``rows`` of ``self._obs`` from the cached state."""

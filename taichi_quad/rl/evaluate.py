@@ -47,13 +47,18 @@ ACTIONS = ("mean", "sample")
 def act(model, norm, obs, generator=None) -> np.ndarray:
     """The policy's actions (n, 8) for raw observations (n, 44): the deterministic policy (the
     Gaussian's mean, as the paper tests) or, given a ``torch.Generator``, samples of the
-    Gaussian as in training."""
+    Gaussian as in training.  ``generator`` may also be a list of k generators: each draws the
+    noise of its own n / k consecutive rows (k evaluations side by side in one batch, each with
+    the noise it would get alone)."""
     o = norm(obs) if norm is not None else obs
     with torch.no_grad():
         mu, log_std = model.dist_params(torch.as_tensor(o, dtype=torch.float32))
         if generator is None:
             return mu.numpy()
-        return (mu + torch.exp(log_std) * torch.randn(mu.shape, generator=generator)).numpy()
+        gens = generator if isinstance(generator, (list, tuple)) else [generator]
+        m = mu.shape[0] // len(gens)
+        noise = torch.cat([torch.randn((m,) + tuple(mu.shape[1:]), generator=g) for g in gens])
+        return (mu + torch.exp(log_std) * noise).numpy()
 
 
 def failure_sites(terrain, x_end: float, margin: float = 4.0) -> str:
@@ -112,12 +117,19 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
     res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
     with torch_threads(threads):
         _run(env, model, norm, obs, gen, done, res)
-    speed = res["progress"] / (res["steps"] * env.sim.config.step_dt)
+    return _summary(res, slice(None), terrains, env.sim.config.step_dt, actions)
+
+
+def _summary(res, rows, terrains, step_dt, actions) -> dict:
+    """:func:`run_episodes`' result for the episodes ``rows`` of ``res`` (their ``terrains``)."""
+    r = {k: v[rows] for k, v in res.items()}
+    speed = r["progress"] / (r["steps"] * step_dt)
     failures = {f"{how} at {kind}": 0 for how in ("fell", "stuck") for kind in ("gap", "stump", "course")}
-    for i in np.nonzero(res["success"] == 0)[0]:
-        failures[f"{'fell' if res['fell'][i] else 'stuck'} at {failure_sites(terrains[i], res['x'][i])}"] += 1
-    return dict(episodes=episodes, actions=actions, success_rate=float(res["success"].mean()), fall_rate=float(res["fell"].mean()),
-                mean_speed=float(speed.mean()), mean_progress=float(res["progress"].mean()), failures=failures)
+    for i in np.nonzero(r["success"] == 0)[0]:
+        failures[f"{'fell' if r['fell'][i] else 'stuck'} at {failure_sites(terrains[i], r['x'][i])}"] += 1
+    return dict(episodes=len(r["success"]), actions=actions, success_rate=float(r["success"].mean()),
+                fall_rate=float(r["fell"].mean()), mean_speed=float(speed.mean()), mean_progress=float(r["progress"].mean()),
+                failures=failures)
 
 
 def _run(env, model, norm, obs, gen, done, res):
@@ -138,19 +150,39 @@ def _run(env, model, norm, obs, gen, done, res):
 def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = "", envs=None,
                  actions: str = "mean", threads: int = 1) -> dict:
     """:func:`run_episodes` on ``episodes`` rough courses from seed ``seed_base`` and as many flat
-    ones from ``seed_base + 1``: {"rough": result, "flat": result}.  ``envs``: a dict that keeps
-    the two envs (keyed by ``rough``) for later calls with the same arguments (building one
-    compiles its kernels); None builds them for this call only."""
-    out = {}
-    for k, rough in enumerate((True, False)):
-        env = None
+    ones from ``seed_base + 1``: {"rough": result, "flat": result}, the same numbers as those two
+    calls give.  Both run side by side in one env of 2 x ``episodes`` envs: each half starts on
+    the courses and with the pushes its own env would get from its seed
+    (:func:`~taichi_quad.envs.start_conditions`), the policy acts on every row alone, and with
+    ``actions="sample"`` each half draws its noise from its own seed.  One batch instead of two
+    in a row takes ~0.7x as long, and one simulator compiles instead of two.  ``envs``: a dict
+    that keeps the env for later calls with the same arguments (building one compiles its
+    kernels); None builds it for this call only."""
+    from ..envs import start_conditions
+
+    if actions not in ACTIONS:
+        raise ValueError(f"actions: expected one of {ACTIONS}, got {actions!r}")
+    key = ("rough+flat", episodes, course)
+    env = None if envs is None else envs.get(key)
+    if env is None:
+        env = make_eval_env(cfg, True, 2 * episodes, course)
         if envs is not None:
-            if rough not in envs:
-                envs[rough] = make_eval_env(cfg, rough, episodes, course)
-            env = envs[rough]
-        out["rough" if rough else "flat"] = run_episodes(cfg, model, norm, rough, episodes, seed_base + k, course=course,
-                                                         env=env, actions=actions, threads=threads)
-    return out
+            envs[key] = env
+    starts = [start_conditions(eval_env_config(cfg, rough, course), seed_base + k, episodes)
+              for k, rough in enumerate((True, False))]
+    from ..terrain import TerrainBatch
+
+    courses = TerrainBatch.concat([c for c, _ in starts])  # the env pads them to its capacities
+    obs, _ = env.reset(seed=seed_base, options=dict(courses=courses, pushes=np.concatenate([p for _, p in starts])))
+    terrains = [env.course(i) for i in range(2 * episodes)]
+    gens = [torch.Generator().manual_seed(seed_base + k) for k in range(2)] if actions == "sample" else None
+    done = np.zeros(2 * episodes, bool)
+    res = {k: np.zeros(2 * episodes) for k in ("success", "fell", "progress", "steps", "x")}
+    with torch_threads(threads):
+        _run(env, model, norm, obs, gens, done, res)
+    dt = env.sim.config.step_dt
+    return {name: _summary(res, slice(k * episodes, (k + 1) * episodes), terrains[k * episodes:(k + 1) * episodes], dt,
+                           actions) for k, name in enumerate(("rough", "flat"))}
 
 
 def flat_rates(res: dict, keys=("success_rate", "fall_rate")) -> dict:
