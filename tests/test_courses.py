@@ -147,6 +147,8 @@ def test_rough_and_flat_side_by_side_give_the_separate_evaluations_results(f32):
         assert run_terrains(cfg, model, None, 3, 31, envs=envs, actions=actions) == alone
         assert alone["rough"]["mean_progress"] != alone["flat"]["mean_progress"]
     assert len(envs) == 1 and next(iter(envs.values())).num_envs == 6
+    with pytest.raises(ValueError, match="another config"):
+        run_terrains(PPOConfig(envs=4, env_kw="max_episode_steps=41"), model, None, 3, 31, envs=envs)
 
 
 def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):

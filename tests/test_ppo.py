@@ -430,12 +430,12 @@ def test_selection_keeps_the_best_a_tie_going_to_the_newer(monkeypatch):
     script = iter([0.5, 0.6, 0.8, 0.7, 0.9, 0.6, 0.7, 0.75, 0.7, 0.7, 0.2, 0.3])
     seeds = []
 
-    def fake_run(cfg, model, norm, rough, episodes, seed, env=None, **kw):
-        seeds.append((rough, seed, episodes, env))
-        return dict(success_rate=next(script), fall_rate=0.1)
+    def fake_run(cfg, model, norm, episodes, seed_base, course="", envs=None, **kw):
+        seeds.append((seed_base, episodes, id(envs)))
+        envs.setdefault("env", len(seeds))  # run_terrains keeps what it builds in envs
+        return {t: dict(success_rate=next(script), fall_rate=0.1) for t in ("rough", "flat")}
 
-    monkeypatch.setattr(evaluate, "make_eval_env", lambda cfg, rough, episodes, course="": f"env-{rough}")
-    monkeypatch.setattr(evaluate, "run_episodes", fake_run)
+    monkeypatch.setattr(evaluate, "run_terrains", fake_run)
     cfg = ppo.PPOConfig(select_every=1, select_episodes=7)
     sel = selection.Selector(cfg)
     model = ppo.ActorCritic(4, 2, (8,))
@@ -443,9 +443,10 @@ def test_selection_keeps_the_best_a_tie_going_to_the_newer(monkeypatch):
     assert best == [1, 2, 2, 4, 5, 5]  # scores 0.5, 0.7, 0.6, 0.7, 0.7, 0.2
     assert sel.best == dict(iteration=5, score=0.7, rough_success_rate=0.7, rough_fall_rate=0.1, flat_success_rate=0.7,
                             flat_fall_rate=0.1)
-    # the same selection courses every time, disjoint from the validation and test seeds
-    assert {s[:3] for s in seeds} == {(True, 2**21, 7), (False, 2**21 + 1, 7)}
-    assert {s[3] for s in seeds} == {"env-True", "env-False"}  # each env built once, then reused
+    # the same selection courses every time (rough 2**21, flat 2**21 + 1: run_terrains), disjoint
+    # from the validation and test seeds, and one kept env (built at the first call, then reused)
+    assert {s[:2] for s in seeds} == {(2**21, 7)} and len(seeds) == 6
+    assert {s[2] for s in seeds} == {id(sel._envs)} and sel._envs == {"env": 1}
     other = selection.Selector(cfg)
     other.load_state_dict(sel.state_dict())
     assert other.best == sel.best

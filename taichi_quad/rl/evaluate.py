@@ -168,6 +168,8 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
         env = make_eval_env(cfg, True, 2 * episodes, course)
         if envs is not None:
             envs[key] = env
+    elif env.config != eval_env_config(cfg, True, course):
+        raise ValueError("envs: holds an env built for another config's evaluation; pass a dict per config")
     starts = [start_conditions(eval_env_config(cfg, rough, course), seed_base + k, episodes)
               for k, rough in enumerate((True, False))]
     from ..terrain import TerrainBatch
