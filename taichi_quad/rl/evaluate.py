@@ -155,7 +155,8 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
     the courses and with the pushes its own env would get from its seed
     (:func:`~taichi_quad.envs.start_conditions`), the policy acts on every row alone, and with
     ``actions="sample"`` each half draws its noise from its own seed.  One batch instead of two
-    in a row takes ~0.7x as long, and one simulator compiles instead of two.  ``envs``: a dict
+    in a row took 0.77x as long for 128 + 128 courses and 0.89x for 500 + 500
+    (``bench/eval_batch.py``), and one simulator compiles instead of two.  ``envs``: a dict
     that keeps the env for later calls with the same arguments (building one compiles its
     kernels); None builds it for this call only."""
     from ..envs import start_conditions
