@@ -155,17 +155,15 @@ class PPOConfig:
         ``training``, the training env's (``train_course_kw`` applied to its course)."""
         from ..envs.config import EnvConfig
 
-        env_kw = self.env_kw
-        if training and self.train_course_kw.strip():
-            from ..envs.config import _override_keys, parse_kv
-
-            course_keys = {k.split(".", 1)[1] for k in _override_keys() if k.startswith("course.")}
-            parse_kv(self.train_course_kw, course_keys, "train_course_kw")  # its own error for a bad key
-            # then the same parser as env_kw's course.* keys, applied after them
-            extra = [f"course.{item.strip()}" for item in self.train_course_kw.split(",") if item.strip()]
-            env_kw = ",".join([k for k in (env_kw,) if k.strip()] + extra)
         cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                       reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
+                                       reward_kw=self.reward_kw, env_kw=self.env_kw, course=self.course_name)
+        if training and self.train_course_kw.strip():
+            from ..courses import CourseConfig
+            from ..envs.config import _scalar_fields, parse_kv
+
+            # the keys env_kw's course.* accepts, applied on top of them (CourseConfig checks the values)
+            kw = parse_kv(self.train_course_kw, _scalar_fields(CourseConfig), "train_course_kw")
+            cfg = cfg.replace(course=cfg.course.replace(**kw))
         return cfg.replace(curriculum=True) if self.curriculum else cfg
 
     @property

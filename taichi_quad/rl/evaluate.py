@@ -112,12 +112,20 @@ def run_episodes(cfg, model, norm, rough: bool, episodes: int, seed: int, course
         raise ValueError(f"env: built for another evaluation ({env.num_envs} envs); make it with "
                          f"make_eval_env(cfg, rough={rough}, episodes={episodes}, course={course!r})")
     obs, _ = env.reset(seed=seed)
-    terrains = [env.course(i) for i in range(episodes)]  # before any autoreset replaces them
-    done = np.zeros(episodes, bool)
-    res = {k: np.zeros(episodes) for k in ("success", "fell", "progress", "steps", "x")}
+    res, terrains = _first_episodes(env, model, norm, obs, gen, threads)
+    return _summary(res, slice(None), terrains, env.sim.config.step_dt, actions)
+
+
+def _first_episodes(env, model, norm, obs, gen, threads):
+    """Step the just-reset ``env`` from ``obs`` with the policy (``threads`` torch threads) until
+    every env's first episode ended; returns its results per env and the courses they ran on."""
+    n = env.num_envs
+    terrains = [env.course(i) for i in range(n)]  # before any autoreset replaces them
+    done = np.zeros(n, bool)
+    res = {k: np.zeros(n) for k in ("success", "fell", "progress", "steps", "x")}
     with torch_threads(threads):
         _run(env, model, norm, obs, gen, done, res)
-    return _summary(res, slice(None), terrains, env.sim.config.step_dt, actions)
+    return res, terrains
 
 
 def _summary(res, rows, terrains, step_dt, actions) -> dict:
@@ -160,29 +168,24 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
     that keeps the env for later calls with the same arguments (building one compiles its
     kernels); None builds it for this call only."""
     from ..envs import start_conditions
+    from ..terrain import TerrainBatch
 
     if actions not in ACTIONS:
         raise ValueError(f"actions: expected one of {ACTIONS}, got {actions!r}")
+    configs = [eval_env_config(cfg, rough, course) for rough in (True, False)]
     key = ("rough+flat", episodes, course)
     env = None if envs is None else envs.get(key)
     if env is None:
         env = make_eval_env(cfg, True, 2 * episodes, course)
         if envs is not None:
             envs[key] = env
-    elif env.config != eval_env_config(cfg, True, course):
+    elif env.config != configs[0]:
         raise ValueError("envs: holds an env built for another config's evaluation; pass a dict per config")
-    starts = [start_conditions(eval_env_config(cfg, rough, course), seed_base + k, episodes)
-              for k, rough in enumerate((True, False))]
-    from ..terrain import TerrainBatch
-
+    starts = [start_conditions(c, seed_base + k, episodes) for k, c in enumerate(configs)]
     courses = TerrainBatch.concat([c for c, _ in starts])  # the env pads them to its capacities
     obs, _ = env.reset(seed=seed_base, options=dict(courses=courses, pushes=np.concatenate([p for _, p in starts])))
-    terrains = [env.course(i) for i in range(2 * episodes)]
     gens = [torch.Generator().manual_seed(seed_base + k) for k in range(2)] if actions == "sample" else None
-    done = np.zeros(2 * episodes, bool)
-    res = {k: np.zeros(2 * episodes) for k in ("success", "fell", "progress", "steps", "x")}
-    with torch_threads(threads):
-        _run(env, model, norm, obs, gens, done, res)
+    res, terrains = _first_episodes(env, model, norm, obs, gens, threads)
     dt = env.sim.config.step_dt
     return {name: _summary(res, slice(k * episodes, (k + 1) * episodes), terrains[k * episodes:(k + 1) * episodes], dt,
                            actions) for k, name in enumerate(("rough", "flat"))}
