@@ -558,6 +558,45 @@ def test_per_network_grad_clip_clips_the_policy_and_the_value_gradients_each_on_
         ppo.PPOConfig(env_id="Countdown-v0", grad_clip="both").validate()
 
 
+def test_bound_loss_is_zero_inside_and_an_update_pulls_a_mean_beyond_it_back():
+    from taichi_quad.rl.algorithm import PPO, bound_loss
+    from taichi_quad.rl.networks import ActorCritic
+
+    mu = torch.tensor([[0.5, -1.05], [1.6, -2.1]], requires_grad=True)
+    bl = bound_loss(mu, 1.1)
+    assert bl.item() == pytest.approx((0.5 ** 2 + 1.0 ** 2) / 2)  # (1.6 - 1.1)^2 + (2.1 - 1.1)^2, mean of 2 rows
+    bl.backward()
+    assert mu.grad.flatten().tolist() == pytest.approx([0.0, 0.0, 0.5, -1.0])  # pushes 1.6 down and -2.1 up, nothing inside
+
+    # a policy whose mean sits at +3 on an action the advantages say nothing about: with the
+    # bounds loss the update brings it toward the box, without it the mean stays out there
+    def mean_after(bound_coef):
+        torch.manual_seed(0)
+        model = ActorCritic(3, 1, hidden=(8, 8))
+        with torch.no_grad():
+            model.pi[-1].bias.fill_(3.0)
+        cfg = ppo.PPOConfig(env_id="Countdown-v0", bound_coef=bound_coef, epochs=20, minibatches=1, lr=1e-2,
+                            lr_schedule="fixed", ent_coef=0.0)
+        alg = PPO(model, cfg)
+        n = 256
+        o = torch.randn(n, 3)
+        with torch.no_grad():
+            m, ls = model.dist_params(o)
+        a = m + torch.exp(ls) * torch.randn_like(m)
+        flat = dict(obs=o, act=a, logp=ActorCritic.log_prob(m, ls, a), adv=torch.randn(n), ret=torch.zeros(n),
+                    mu=m, log_std=ls)
+        stats = alg.update(flat, iteration=0)
+        with torch.no_grad():
+            return model.dist_params(o)[0].mean().item(), stats
+
+    off, stats_off = mean_after(0.0)
+    on, stats_on = mean_after(0.1)
+    assert "bound_loss" not in stats_off and stats_on["bound_loss"] > 1.0  # (3 - 1.1)^2 at the start
+    assert on < off - 0.3 and on < 2.7
+    with pytest.raises(ValueError, match="bound_coef"):
+        ppo.PPOConfig(env_id="Countdown-v0", bound_coef=-1.0).validate()
+
+
 def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
     cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False, epochs=2,
                         out_dir=str(tmp_path), run_name="old", hidden=(8, 8), checkpoint_every=1, seed=3)

@@ -1,5 +1,6 @@
 """The PPO update: clipped surrogate, (optionally clamped) value loss, entropy bonus, an
-optional KL penalty (RLlib) and an optional adaptive learning rate (rsl_rl)."""
+optional KL penalty (RLlib), an optional bounds loss on the mean (rl_games) and an optional
+adaptive learning rate (rsl_rl)."""
 import numpy as np
 import torch
 import torch.nn as nn
@@ -38,6 +39,12 @@ def value_loss(v, v_target, vf_clip: float):
     """Squared value error, clamped at ``vf_clip`` when > 0 (RLlib: zero gradient beyond)."""
     se = (v - v_target) ** 2
     return torch.clamp(se, 0.0, vf_clip).mean() if vf_clip > 0 else se.mean()
+
+
+def bound_loss(mu, soft: float):
+    """rl_games' bounds loss: the squared excess of the mean beyond +-``soft``, summed over action
+    dims, averaged over samples (0 inside the box)."""
+    return (torch.relu(mu - soft) ** 2 + torch.relu(-soft - mu) ** 2).sum(-1).mean()
 
 
 def gaussian_kl(mu0, log_std0, mu1, log_std1):
@@ -85,6 +92,8 @@ class PPO:
         n = flat["adv"].shape[0]
         mb = cfg.minibatch_size if cfg.minibatch_size > 0 else max(1, n // cfg.minibatches)
         stats = dict(policy_loss=[], value_loss=[], entropy=[], kl=[], clip_frac=[])
+        if cfg.bound_coef > 0:
+            stats["bound_loss"] = []
         for _ in range(cfg.epochs):
             perm = torch.randperm(n)
             for s in range(0, n, mb):
@@ -101,6 +110,10 @@ class PPO:
                 ent = ActorCritic.entropy(log_std).mean()
                 kl = gaussian_kl(flat["mu"][idx], flat["log_std"][idx], mu, log_std).mean()
                 loss = pg + cfg.vf_coef * vl - cfg.ent_coef * ent + (self.kl_coeff * kl if self.kl_coeff > 0 else 0.0)
+                if cfg.bound_coef > 0:
+                    bl = bound_loss(mu, cfg.bound_soft)
+                    loss = loss + cfg.bound_coef * bl
+                    stats["bound_loss"].append(bl.item())
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"non-finite loss at iteration {iteration} (pg {pg.item()}, "
                                              f"value {vl.item()}, kl {kl.item()})")

@@ -79,6 +79,11 @@ class PPOConfig:
     ent_coef: float = 0.001
     kl_coeff: float = 0.0  # KL penalty coefficient (RLlib); 0 = off
     kl_target: float = 0.01
+    # > 0: rl_games' bounds loss, bound_coef * sum over action dims of the squared excess of the
+    # Gaussian's mean beyond +-bound_soft (the env clips actions to [-1, 1]; a mean far beyond
+    # has no exploration and no gradient from the surrogate). 0: off
+    bound_coef: float = 0.0
+    bound_soft: float = 1.1
     vf_clip: float = 0.0  # > 0: clamp the squared value error at this (RLlib vf_clip_param)
     max_grad_norm: float = 1.0
     # "global": one norm over all parameters (rsl_rl); "per_network": the policy's (with its
@@ -127,6 +132,9 @@ class PPOConfig:
                              f"{self.desired_kl_final}, {self.std_final}, {self.anneal_from}")
         if self.std_final > 0 and self.state_dependent_std:
             raise ValueError("std_final: anneals the free log-std; the state-dependent std has none")
+        if self.bound_coef < 0 or self.bound_soft <= 0:
+            raise ValueError(f"bound_coef must be >= 0 (0: off) and bound_soft > 0, got {self.bound_coef} and "
+                             f"{self.bound_soft}")
         if not 0.0 <= self.policy_avg < 1.0:
             raise ValueError(f"policy_avg: the average's decay per iteration must be in [0, 1), got {self.policy_avg}")
         if self.select_every < 0 or self.select_episodes < 1:
