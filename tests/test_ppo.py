@@ -326,6 +326,26 @@ def test_train_course_kw_changes_the_training_course_only():
         ppo.PPOConfig(train_course_kw="n_obstacles=-1").validate()
 
 
+def test_train_env_kw_changes_the_training_env_only():
+    from taichi_quad.rl.env import env_kwargs
+    from taichi_quad.rl.evaluate import eval_env_config
+
+    cfg = ppo.PPOConfig(env_kw="model.friction=1.5,course.gap_depth=6", train_env_kw="model.substeps=6, model.friction=1.2",
+                        train_course_kw="n_obstacles=7")
+    cfg.validate()
+    train = env_kwargs(cfg, training=True)["config"]
+    assert (train.model.substeps, train.model.friction, train.course.gap_depth, train.course.n_obstacles) == (6, 1.2, 6.0, 7)
+    default_substeps = tq.ModelConfig().substeps
+    assert default_substeps != 6
+    for ec in (cfg.env_config(), env_kwargs(cfg)["config"], eval_env_config(cfg, True)):  # selection, evaluation
+        assert (ec.model.substeps, ec.model.friction, ec.course.gap_depth, ec.course.n_obstacles) == \
+            (default_substeps, 1.5, 6.0, 5)
+    with pytest.raises(ValueError, match="train_env_kw: env_kw: unknown key 'model.substep'"):
+        ppo.PPOConfig(train_env_kw="model.substep=6").validate()
+    with pytest.raises(ValueError, match="train_env_kw: .*substeps"):
+        ppo.PPOConfig(train_env_kw="model.substeps=0").validate()
+
+
 def tq_paper_kp():
     return tq.ModelConfig.paper().kp
 

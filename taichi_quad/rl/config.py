@@ -44,6 +44,10 @@ class PPOConfig:
     # (e.g. "n_obstacles=7": denser obstacles to learn from); the selection courses and every
     # evaluation keep the course that course / env_kw describe, as the curriculum does
     train_course_kw: str = ""
+    # taichi_quad only: env_kw overrides for the *training* env alone, applied on top of env_kw
+    # (e.g. "model.substeps=6": a coarser, faster simulator to learn in); the selection and every
+    # evaluation keep the env that env_kw describes
+    train_env_kw: str = ""
     total_steps: int = 6_144_000  # 500 iterations of 512 x 24, ~5 min on the 2-core dev box (docs/throughput.md)
     seed: int = 0
     arch: str = "cpu"
@@ -147,7 +151,8 @@ class PPOConfig:
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ValueError("gamma in (0, 1], lam in [0, 1]")
         if self.is_taichi_quad:
-            self.env_config(training=True)  # raises ValueError on a bad reward, gains, reward_kw, env_kw or train_course_kw
+            self.env_config(training=True)  # raises ValueError on a bad reward, gains, reward_kw, env_kw, train_env_kw
+            # or train_course_kw
 
     @property
     def course_name(self) -> str:
@@ -160,11 +165,20 @@ class PPOConfig:
 
     def env_config(self, training: bool = False):
         """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe; with
-        ``training``, the training env's (``train_course_kw`` applied to its course)."""
+        ``training``, the training env's (``train_env_kw`` applied on top of ``env_kw``, then
+        ``train_course_kw`` to its course)."""
         from ..envs.config import EnvConfig
 
+        env_kw = self.env_kw
+        if training and self.train_env_kw.strip():
+            try:  # its own keys checked on their own, so that an error names the option
+                EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
+                                         reward_kw=self.reward_kw, env_kw=self.train_env_kw, course=self.course_name)
+            except ValueError as exc:
+                raise ValueError(f"train_env_kw: {exc}") from None
+            env_kw = ",".join(t for t in (env_kw, self.train_env_kw) if t.strip())  # a later key wins
         cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                       reward_kw=self.reward_kw, env_kw=self.env_kw, course=self.course_name)
+                                       reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
         if training and self.train_course_kw.strip():
             from ..courses import CourseConfig
             from ..envs.config import _scalar_fields, parse_kv
