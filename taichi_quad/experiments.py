@@ -16,6 +16,9 @@ EPOCHS = "--epochs 5"
 # Nor do they choose checkpoints on selection courses while training (the default since the speed
 # issue): their trials evaluate the final policy, as the committed tables did, at the same cost.
 SELECT = "--select-every 0"
+# ... and train in the default physics, 10 substeps of 1 ms (the default trains in 6 since the
+# speed issue and evaluates in 10), as every committed table did
+TRAIN_ENV = "--train-env-kw ''"
 
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
@@ -80,6 +83,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         args += shlex.split(EPOCHS)
     if "--select-every" not in args:
         args += shlex.split(SELECT)
+    if "--train-env-kw" not in args:
+        args += shlex.split(TRAIN_ENV)
     if seed is not None:
         args += ["--seed", str(int(seed))]
     return args

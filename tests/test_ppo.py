@@ -520,6 +520,24 @@ def test_default_command_selects_checkpoints_and_experiments_do_not():
     assert ppo.parse_config(flags("exp5_paper_preset")).epochs == 20
 
 
+def test_default_command_trains_in_6_substeps_and_evaluates_in_10_experiments_train_in_10():
+    from taichi_quad.experiments import flags
+    from taichi_quad.rl.env import env_kwargs
+    from taichi_quad.rl.evaluate import eval_env_config
+
+    default = tq.ModelConfig().substeps
+    assert default == 10
+    cfg = ppo.parse_config([])  # python rl/ppo.py --envs 512
+    assert cfg.train_env_kw == "model.substeps=6"
+    assert env_kwargs(cfg, training=True)["config"].model.substeps == 6
+    assert env_kwargs(cfg)["config"].model.substeps == eval_env_config(cfg, True).model.substeps == default
+    assert ppo.parse_config(["--train-env-kw", ""]).env_config(training=True).model.substeps == default
+    assert ppo.parse_config(["--env-id", "Countdown-v0"]).train_env_kw == ""  # a taichi_quad option
+    assert ppo.parse_config(["--preset", "paper"]).train_env_kw == ""
+    for name in ("exp5_drs", "drs_long", "exp5_paper_preset", "hard_drs"):  # as the committed tables were trained
+        assert ppo.parse_config(flags(name)).env_config(training=True).model.substeps == default
+
+
 def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tmp_path):
     from taichi_quad.rl.algorithm import anneal
 

@@ -201,7 +201,9 @@ class PPOConfig:
 
 PRESETS = {
     # select_every: only for taichi_quad envs (preset_config), whose courses it evaluates on
-    "parallel": dict(select_every=50),
+    # train_env_kw: train in 6 substeps of 1.67 ms (about 1.6x faster physics), select and
+    # evaluate in the default 10 of 1 ms (docs/throughput.md, "Time to a good policy")
+    "parallel": dict(select_every=50, train_env_kw="model.substeps=6"),
     "paper": dict(
         train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
         lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
@@ -215,8 +217,11 @@ def preset_config(preset: str = "parallel", **overrides) -> PPOConfig:
     if preset not in PRESETS:
         raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
     kw = {**PRESETS[preset], **overrides, "preset": preset}
-    if "select_every" not in overrides and not str(kw.get("env_id", PPOConfig.env_id)).startswith(TAICHI_QUAD_ENV_PREFIX):
-        kw["select_every"] = 0  # checkpoint selection evaluates on taichi_quad courses; other envs have none
+    if not str(kw.get("env_id", PPOConfig.env_id)).startswith(TAICHI_QUAD_ENV_PREFIX):
+        if "select_every" not in overrides:
+            kw["select_every"] = 0  # checkpoint selection evaluates on taichi_quad courses; other envs have none
+        if "train_env_kw" not in overrides:
+            kw["train_env_kw"] = ""  # a taichi_quad env option
     return PPOConfig(**kw)
 
 
