@@ -646,3 +646,33 @@ def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
     assert tr.iteration == 2
     with pytest.raises(SystemExit, match="epochs"):  # an explicit change the checkpoint cannot take
         ppo.Trainer(ppo.parse_config(["--resume", str(tmp_path / "old"), "--epochs", "4"]))
+
+
+def test_elu_activation_builds_both_networks_and_evaluation_and_export_rebuild_it(tmp_path, monkeypatch):
+    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=24, progress=False,
+                        out_dir=str(tmp_path), run_name="elu", hidden=(8, 8), activation="elu", checkpoint_every=1)
+    cfg.validate()
+    tr = ppo.Trainer(cfg)
+    for net in (tr.model.pi, tr.model.v):
+        kinds = [type(m) for m in net]
+        assert kinds.count(torch.nn.ELU) == 2 and torch.nn.Tanh not in kinds
+    last = tr.train(tmp_path / "elu")
+    from taichi_quad.rl import evaluate
+    from taichi_quad.rl.export import DeployPolicy
+
+    monkeypatch.setattr(evaluate, "OBS_DIM", 2)  # Countdown's networks
+    monkeypatch.setattr(evaluate, "ACTION_DIM", 1)
+    _cfg, model, norm = evaluate.load_policy(last)  # rebuilt from the checkpoint's config: ELU, same weights
+    assert any(isinstance(m, torch.nn.ELU) for m in model.pi)
+    x = torch.randn(7, 2)
+    with torch.no_grad():
+        assert torch.equal(model.pi(x), tr.model.pi(x))
+        out = DeployPolicy(model, norm).eval()(x)  # the export: normaliser, then the ELU actor's mean
+        want = torch.clamp(tr.model.pi(torch.as_tensor(norm(x.numpy()), dtype=torch.float32)), -1, 1)
+    assert torch.allclose(out, want, atol=1e-5)
+    # a checkpoint's config from before the option has no such key: tanh, as it was trained
+    assert ppo.PPOConfig.from_dict({"env_id": "Countdown-v0"}).activation == "tanh"
+    with pytest.raises(ValueError, match="activation"):
+        ppo.PPOConfig(env_id="Countdown-v0", activation="relu").validate()
+    with pytest.raises(ValueError, match="activation"):
+        ppo.ActorCritic(2, 1, (8,), activation="relu")

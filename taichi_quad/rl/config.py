@@ -63,6 +63,7 @@ class PPOConfig:
     lam: float = 0.95
     # model
     hidden: Tuple[int, ...] = (128, 128)  # [256, 256] until the speed issue: 1.9x the update time, no better
+    activation: str = "tanh"  # hidden layers of both networks: "tanh" (RLlib, the paper) or "elu" (rsl_rl)
     state_dependent_std: bool = False
     init_log_std: float = -1.0  # initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)
     # optimisation
@@ -127,6 +128,10 @@ class PPOConfig:
         for name in ("envs", "total_steps", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1")
+        from .networks import ACTIVATIONS
+
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation: expected one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
         if self.grad_clip not in ("global", "per_network"):
             raise ValueError(f"grad_clip: 'global' or 'per_network', got {self.grad_clip!r}")
         if self.lr_schedule not in ("fixed", "adaptive"):

@@ -31,7 +31,7 @@ def load_policy(path):
     policy; a checkpoint's moving average of the weights (``policy_avg``) when it has one."""
     d = load_checkpoint(path, policy_ok=True)
     cfg = PPOConfig.from_dict(d["config"])
-    model = ActorCritic(OBS_DIM, ACTION_DIM, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
+    model = ActorCritic(OBS_DIM, ACTION_DIM, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std, cfg.activation)
     model.load_state_dict(policy_weights(d))
     model.eval()
     norm = None

@@ -68,7 +68,8 @@ class Trainer:
         self.env = make_env(cfg)
         self.obs_dim = int(np.prod(self.env.single_observation_space.shape))
         self.act_dim = int(np.prod(self.env.single_action_space.shape))
-        self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
+        self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std,
+                                  cfg.activation)
         self.alg = PPO(self.model, cfg)
         # policy_avg: the moving average of the weights that evaluation and export use
         self.model_avg = copy.deepcopy(self.model) if cfg.policy_avg > 0 else None
