@@ -9,7 +9,12 @@ iteration's) say what B costs, each relative to the update of its own runs.
 
     python bench/compare_runs.py A_WORK B_WORK [--seeds 0 1 2] [--from-iteration 100] [--out FILE]
 
-Each WORK is a folder of seed<S>/metrics.jsonl (bench/time_to_success.py's --work).
+Each WORK is a folder of seed<S>/metrics.jsonl (bench/time_to_success.py's --work), or one arm
+of an earlier comparison's output, ``RESULT.json:a`` or ``RESULT.json:b``: its per-seed scores and
+timings, so that a new arm can be compared with runs that are no longer on disk (those runs'
+selection scores are reproducible: the same seed and code give the same training).
+
+    python bench/compare_runs.py bench/results/compare_substeps6_1217.json:b <scratch>/new --seeds 0 1 2 3 4 5
 """
 import argparse
 import json
@@ -40,17 +45,31 @@ def timing(rs: list) -> dict:
                 last_wall_s=rs[-1]["wall_s"])
 
 
+def arm(work, seed: int):
+    """(scores {iteration: score}, timing) of one seed of ``work``: a run folder, or
+    ``RESULT.json:a|b`` (an arm of an earlier comparison's output)."""
+    spec = str(work)
+    if spec.endswith((".json:a", ".json:b")):
+        path, side = spec.rsplit(":", 1)
+        res = json.loads(Path(path).read_text())
+        per = res["per_seed"].get(str(seed))
+        if per is None:
+            raise ValueError(f"{path} has no seed {seed} (it has {sorted(res['per_seed'])})")
+        return dict(zip(per["iterations"], per[side])), per[f"{side}_timing"]
+    rs = rows(work, seed)
+    return scores(rs), timing(rs)
+
+
 def compare(a_work, b_work, seeds, from_iteration: int) -> dict:
     per = {}
     for s in seeds:
-        ra, rb = rows(a_work, s), rows(b_work, s)
-        sa, sb = scores(ra), scores(rb)
+        (sa, ta), (sb, tb) = arm(a_work, s), arm(b_work, s)
         common = sorted(i for i in sa if i in sb and i >= from_iteration)
         if not common:
             raise ValueError(f"seed {s}: no common selection iterations >= {from_iteration} (trained with --select-every?)")
         diff = [sb[i] - sa[i] for i in common]
         per[str(s)] = dict(iterations=common, a=[sa[i] for i in common], b=[sb[i] for i in common],
-                           mean_difference=st.mean(diff), a_timing=timing(ra), b_timing=timing(rb))
+                           mean_difference=st.mean(diff), a_timing=ta, b_timing=tb)
     m, h, n = t_interval([p["mean_difference"] for p in per.values()])
     ratio = [p["b_timing"]["iteration_over_update"] / p["a_timing"]["iteration_over_update"] for p in per.values()]
     return dict(seeds=list(seeds), from_iteration=from_iteration, per_seed=per,
@@ -68,7 +87,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     try:
         res = compare(args.a_work, args.b_work, args.seeds, args.from_iteration)
-    except (FileNotFoundError, ValueError) as exc:
+    except (FileNotFoundError, ValueError, KeyError) as exc:
         ap.error(str(exc))
     res.update(a_work=args.a_work, b_work=args.b_work)
     for s, p in res["per_seed"].items():

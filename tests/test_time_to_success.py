@@ -137,3 +137,11 @@ def test_compare_runs_pairs_selection_scores_by_seed_and_iteration(tmp_path):
         cmp.compare(tmp_path / "a", tmp_path / "b", [0], 200)
     with pytest.raises(FileNotFoundError):
         cmp.compare(tmp_path / "a", tmp_path / "b", [3], 50)
+    # an arm of that output stands in for its runs: the same comparison against run folder a
+    out = tmp_path / "res.json"
+    out.write_text(json.dumps(res))
+    again = cmp.compare(tmp_path / "a", f"{out}:b", [0, 1], 50)
+    assert again["per_seed"] == res["per_seed"] and again["mean_difference"] == res["mean_difference"]
+    assert cmp.compare(f"{out}:b", tmp_path / "a", [1], 50)["per_seed"]["1"]["mean_difference"] == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="no seed 3"):
+        cmp.compare(f"{out}:a", tmp_path / "b", [3], 50)
