@@ -269,6 +269,11 @@ def main(argv=None):
         if missing:
             ap.error(f"--evaluate-only: no training run in {', '.join(missing)}")
     else:
+        # a seed folder that holds a run: the trainer would refuse it, but only after the seeds before it trained
+        held = [str(work / f"seed{s}") for s in args.seeds if (work / f"seed{s}" / "metrics.jsonl").is_file()]
+        if held:
+            ap.error(f"{', '.join(held)} already hold(s) a training run: choose another --work, or evaluate them "
+                     f"with --evaluate-only")
         runs = {s: train(s, args.minutes, work, ppo, log) for s in args.seeds}  # all training first, nothing beside it
 
     import taichi_quad as tq

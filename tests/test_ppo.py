@@ -366,6 +366,13 @@ def test_cli_smoke_run_writes_logs_checkpoints_and_evaluates(tmp_path):
         assert key in rows[-1]
     assert list(run.glob("events.out.tfevents.*"))
     assert (run / "checkpoints" / "last.pt").is_file() and (run / "checkpoints" / "iter_00001.pt").is_file()
+    # the same command again: an error that names --resume, before any training; the run is untouched
+    before = (run / "metrics.jsonl").read_text()
+    again = subprocess.run([sys.executable, str(ROOT / "rl" / "ppo.py"), "--envs", "8", "--rollout-steps", "8",
+                            "--total-steps", "128", "--hidden", "32", "32", "--out-dir", str(tmp_path), "--run-name",
+                            "smoke"], capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert again.returncode != 0 and "already holds a training run" in again.stderr and "--resume" in again.stderr
+    assert (run / "metrics.jsonl").read_text() == before
     out = tmp_path / "eval.json"
     r = subprocess.run([sys.executable, str(ROOT / "rl" / "evaluate.py"), str(run / "checkpoints" / "last.pt"),
                         "--episodes", "3", "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT)
@@ -646,6 +653,11 @@ def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
     assert tr.iteration == 2
     with pytest.raises(SystemExit, match="epochs"):  # an explicit change the checkpoint cannot take
         ppo.Trainer(ppo.parse_config(["--resume", str(tmp_path / "old"), "--epochs", "4"]))
+    # a new run into the old one's folder would append to its log and overwrite its checkpoints
+    before = (tmp_path / "old" / "metrics.jsonl").read_text()
+    with pytest.raises(FileExistsError, match="--resume"):
+        ppo.Trainer(cfg).train(tmp_path / "old")
+    assert (tmp_path / "old" / "metrics.jsonl").read_text() == before
 
 
 def test_elu_activation_builds_both_networks_and_evaluation_and_export_rebuild_it(tmp_path, monkeypatch):

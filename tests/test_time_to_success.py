@@ -59,6 +59,18 @@ def test_evaluate_only_needs_the_runs(tmp_path, capsys):
     assert "no training run in" in capsys.readouterr().err
 
 
+def test_training_into_a_work_folder_that_holds_a_run_is_refused_before_any_training(tmp_path, capsys, monkeypatch):
+    import pytest
+
+    (tmp_path / "seed1").mkdir()
+    (tmp_path / "seed1" / "metrics.jsonl").write_text('{"iteration": 1}\n')
+    trained = []
+    monkeypatch.setattr(tts, "train", lambda seed, *a: trained.append(seed))
+    with pytest.raises(SystemExit):
+        tts.main(["--seeds", "0", "1", "--work", str(tmp_path)])
+    assert "already hold(s) a training run" in capsys.readouterr().err and trained == []
+
+
 def test_best_at_a_time_is_the_best_known_by_then(tmp_path):
     run = tmp_path / "seed0"
     (run / "checkpoints").mkdir(parents=True)

@@ -267,6 +267,8 @@ class Trainer:
         cfg = self.cfg
         from torch.utils.tensorboard import SummaryWriter
 
+        if self.resumed is None:
+            check_fresh_run_dir(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(dict(config=dataclasses.asdict(cfg),
                                                              git_commit=git_commit(short=False),
@@ -390,6 +392,17 @@ def reconcile_metrics(path: Path, iteration: int) -> int:
     return dropped
 
 
+def check_fresh_run_dir(run_dir: Path) -> None:
+    """Raise FileExistsError if ``run_dir`` already holds a training run (its ``metrics.jsonl``
+    or checkpoints): a new run there would append to that log and overwrite those checkpoints."""
+    run_dir = Path(run_dir)
+    held = [p.name for p in (run_dir / "metrics.jsonl",) if p.is_file()]
+    held += sorted(p.name for p in (run_dir / "checkpoints").glob("*.pt"))[:3]
+    if held:
+        raise FileExistsError(f"{run_dir} already holds a training run ({', '.join(held)}, ...); continue it with "
+                              f"--resume {run_dir}, or start a new one under another --run-name or --out-dir")
+
+
 def run_dir_for(cfg: PPOConfig) -> Path:
     """``runs/<name>/``: the resumed checkpoint's run, or a new one named by the config and time."""
     if cfg.resume:
@@ -404,5 +417,11 @@ def main(argv=None, description: str = ""):
         from ..runtime import init
 
         init(cfg.arch)  # the entry point owns ti.init (--arch cpu|gpu)
+    run_dir = run_dir_for(cfg)
+    if not cfg.resume:
+        try:
+            check_fresh_run_dir(run_dir)  # before the env is built and its kernels compile
+        except FileExistsError as exc:
+            raise SystemExit(f"error: {exc}") from None
     trainer = Trainer(cfg)
-    trainer.train(run_dir_for(cfg))
+    trainer.train(run_dir)
