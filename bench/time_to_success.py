@@ -269,8 +269,16 @@ def main(argv=None):
         if missing:
             ap.error(f"--evaluate-only: no training run in {', '.join(missing)}")
     else:
-        # a seed folder that holds a run: the trainer would refuse it, but only after the seeds before it trained
-        held = [str(work / f"seed{s}") for s in args.seeds if (work / f"seed{s}" / "metrics.jsonl").is_file()]
+        # a seed folder that holds a run: the trainer would refuse it (its own check, the same rule), but
+        # only after the seeds before it had trained
+        from taichi_quad.rl.runner import check_fresh_run_dir
+
+        held = []
+        for s in args.seeds:
+            try:
+                check_fresh_run_dir(work / f"seed{s}")
+            except FileExistsError:
+                held.append(str(work / f"seed{s}"))
         if held:
             ap.error(f"{', '.join(held)} already hold(s) a training run: choose another --work, or evaluate them "
                      f"with --evaluate-only")

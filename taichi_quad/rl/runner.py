@@ -396,7 +396,7 @@ def check_fresh_run_dir(run_dir: Path) -> None:
     """Raise FileExistsError if ``run_dir`` already holds a training run (its ``metrics.jsonl``
     or checkpoints): a new run there would append to that log and overwrite those checkpoints."""
     run_dir = Path(run_dir)
-    held = [p.name for p in (run_dir / "metrics.jsonl",) if p.is_file()]
+    held = ["metrics.jsonl"] if (run_dir / "metrics.jsonl").is_file() else []
     held += sorted(p.name for p in (run_dir / "checkpoints").glob("*.pt"))[:3]
     if held:
         raise FileExistsError(f"{run_dir} already holds a training run ({', '.join(held)}, ...); continue it with "
