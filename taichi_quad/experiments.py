@@ -20,6 +20,10 @@ SELECT = "--select-every 0"
 # speed issue and evaluates in 10), as every committed table did
 TRAIN_ENV = "--train-env-kw ''"
 
+# ... and name their reward: the trainer's default is DRS with a 6 m/s target since the speed
+# issue, every committed row trained its own --reward (DRS: the paper's 4 m/s)
+REWARD = "--reward drs"
+
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
     "baseline": ("baseline, [2,0]", "--reward baseline", (0, 0), None),
@@ -77,6 +81,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         del args[i:i + 2]
     if "--total-steps" not in args:
         args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
+    if "--reward" not in args:
+        args += shlex.split(REWARD)
     if "--hidden" not in args and "--preset" not in args:
         args += shlex.split(HIDDEN)
     if "--epochs" not in args and "--preset" not in args:

@@ -545,6 +545,25 @@ def test_default_command_trains_in_6_substeps_and_evaluates_in_10_experiments_tr
         assert ppo.parse_config(flags(name)).env_config(training=True).model.substeps == default
 
 
+def test_default_command_trains_drs_at_6_m_s_the_paper_preset_and_experiments_at_4():
+    from taichi_quad.experiments import EXPERIMENTS, flags
+
+    def reward(argv, training=True):
+        return ppo.parse_config(argv).env_config(training=training).reward
+
+    r = reward([])  # python rl/ppo.py --envs 512
+    assert (r.mode, r.v_target) == ("drs", 6.0)
+    assert reward([], training=False).v_target == 6.0  # the selection courses score the same reward
+    assert (reward(["--reward", "drs"]).mode, reward(["--reward", "drs"]).v_target) == ("drs", 4.0)  # the paper's
+    assert reward(["--reward-kw", "acc_scale=0.01"]).v_target == 6.0  # reward_kw overrides keys, not the preset
+    assert reward(["--reward-kw", "v_target=4"]).v_target == 4.0
+    assert reward(["--preset", "paper"]).v_target == 4.0
+    for name in EXPERIMENTS:  # every committed row trained the reward it names (DRS: 4 m/s)
+        assert "--reward" in flags(name)
+    assert reward(flags("exp5_drs")).v_target == reward(flags("hard_drs")).v_target == 4.0
+    assert reward(flags("hard_drs_v6")).v_target == 6.0
+
+
 def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tmp_path):
     from taichi_quad.rl.algorithm import anneal
 

@@ -19,6 +19,10 @@ table gives the contact coefficients larger.  Modes:
 * ``drs-table``: the table's literal reading (2).
 * ``static``: contact-independent coefficients, the mean of the two: k1 = (c4 + c5) / 2,
   k2 = (c6 + c7) / 2.
+* ``drs-v6`` (a preset, not a mode): ``drs`` with the target speed v* = 6 m/s instead of the
+  paper's 4.  The default command's (the ``parallel`` preset of ``taichi_quad.rl``), because it
+  learns to cross the courses sooner (measured in docs/throughput.md, "The reward"); ``--reward drs`` is the
+  paper's.
 * ``baseline``: BipedalWalker-v3's reward: 130/30 per metre of forward progress, minus
   5 x the change of |pitch|, minus 0.00035 x 80 x sum |tau_i| / tau_max, and -100 on a fall.
 
@@ -169,6 +173,7 @@ def total(terms: Dict[str, np.ndarray]) -> np.ndarray:
 
 PRESETS = {
     "drs": RewardConfig(mode="drs"),
+    "drs-v6": RewardConfig(mode="drs", v_target=6.0),
     "drs-table": RewardConfig(mode="drs-table"),
     "static": RewardConfig(mode="static"),
     "baseline": RewardConfig(mode="baseline", v_target=2.0),

@@ -32,7 +32,7 @@ class PPOConfig:
     preset: str = "parallel"
     env_id: str = "TaichiQuad-v0"
     envs: int = 512
-    reward: str = "drs"  # taichi_quad envs only
+    reward: str = "drs"  # taichi_quad envs only: a reward preset (taichi_quad.envs.rewards.PRESETS)
     target: str = "vx"  # taichi_quad envs only
     blind: bool = False  # taichi_quad envs only: LiDAR zeroed
     reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
@@ -208,7 +208,9 @@ PRESETS = {
     # select_every: only for taichi_quad envs (preset_config), whose courses it evaluates on
     # train_env_kw: train in 6 substeps of 1.67 ms (about 1.6x faster physics), select and
     # evaluate in the default 10 of 1 ms (docs/throughput.md, "Time to a good policy")
-    "parallel": dict(select_every=50, train_env_kw="model.substeps=6"),
+    # reward: the paper's DRS with a 6 m/s target instead of 4 ("drs"), which learns to cross the
+    # courses sooner (docs/throughput.md, "The reward")
+    "parallel": dict(select_every=50, train_env_kw="model.substeps=6", reward="drs-v6"),
     "paper": dict(
         train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
         lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
