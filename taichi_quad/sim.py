@@ -53,6 +53,27 @@ RUNAWAY_POS = 1.0e6  # m: |x| or |y| above this is a blow-up
 BODY_SKIP_MARGIN = 1.0e-3
 
 
+def _columns(widths):
+    """{name: (start, stop)} of consecutive column blocks of the given widths, and the total."""
+    cols, at = {}, 0
+    for name, w in widths:
+        cols[name] = (at, at + w)
+        at += w
+    return cols, at
+
+
+# Simulator.read_outputs: the packed row of one env (flags as 0.0 / 1.0)
+_OUT_COLUMNS, _OUT_WIDTH = _columns([
+    ("q", N_Q), ("qd", N_Q), ("foot_contacts", N_LEGS), ("body_contacts", 1), ("blowup", 1),
+    ("mean_abs_torques", N_JOINTS), ("joint_accelerations", N_JOINTS), ("joint_acceleration_sq", N_JOINTS),
+    ("foot_contact_fraction", N_LEGS)])
+_OUT_Q, _OUT_QD, _OUT_FEET, _OUT_BODY, _OUT_BLOWUP, _OUT_TAU, _OUT_QDD, _OUT_QDD_SQ, _OUT_FEET_FRAC = (
+    _OUT_COLUMNS[k][0] for k in _OUT_COLUMNS)
+# Simulator.reset_envs: the packed row of one reset env
+_RESET_COLUMNS, _RESET_WIDTH = _columns([("q", N_Q), ("qd", N_Q), ("targets", N_JOINTS), ("force", 3)])
+_RESET_Q, _RESET_QD, _RESET_T, _RESET_F = (_RESET_COLUMNS[k][0] for k in _RESET_COLUMNS)
+
+
 @ti.data_oriented
 class Simulator:
     """``n_envs`` quadrupeds stepped in parallel.
@@ -161,6 +182,12 @@ class Simulator:
         ids = self._ids(env_ids)
         q = self._rows("q", q, len(ids), N_Q)
         qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, len(ids), N_Q)
+        self._check_joint_limits(q)
+        if len(ids):
+            self._set_state(ids, q, qd)
+
+    def _check_joint_limits(self, q) -> None:
+        """``ValueError`` if a joint angle of q (n, 11) lies outside its limits (when enforced)."""
         cfg = self.config
         if cfg.joint_limits:
             lo = np.array(cfg.joint_lower) - 1e-6
@@ -172,8 +199,6 @@ class Simulator:
                     f"q: joint {j} of row {r} is {q[r, 3 + j]:.4f} rad, outside its limits "
                     f"[{cfg.joint_lower[j]}, {cfg.joint_upper[j]}]"
                 )
-        if len(ids):
-            self._set_state(ids, q, qd)
 
     def get_state(self, env_ids=None):
         """NumPy copies ``(q, qd)``, each (n, 11)."""
@@ -209,28 +234,32 @@ class Simulator:
         (n, 3) for the envs ``env_ids`` (each None: targets = q's joint angles, force = 0)."""
         ids = self._ids(env_ids)
         q = self._rows("q", q, len(ids), N_Q)
-        self.set_state(q, qd, ids)  # validates and clears contact state
-        t = q[:, 3:] if targets is None else self._rows("targets", targets, len(ids), N_JOINTS)
-        f = np.zeros((len(ids), 3), self.np_float) if body_force is None else self._rows("body_force", body_force, len(ids), 3)
+        qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, len(ids), N_Q)
+        self._check_joint_limits(q)
+        rows = np.empty((len(ids), _RESET_WIDTH), self.np_float)
+        c = _RESET_COLUMNS
+        rows[:, slice(*c["q"])] = q
+        rows[:, slice(*c["qd"])] = qd
+        rows[:, slice(*c["targets"])] = q[:, 3:] if targets is None else \
+            self._rows("targets", targets, len(ids), N_JOINTS)
+        rows[:, slice(*c["force"])] = 0.0 if body_force is None else self._rows("body_force", body_force, len(ids), 3)
         if len(ids):
-            self._set_controls(ids, np.ascontiguousarray(t), f)
+            self._reset_rows(ids, rows)  # set_state's clearing and the controls, one launch
 
     def read_outputs(self) -> dict:
         """All per-env results of the last call in one launch (NumPy arrays): ``q``, ``qd``
         (n, 11), ``foot_contacts`` (n, 4) bool, ``body_contacts`` (n,) bool, ``blowup`` (n,) bool,
         ``mean_abs_torques``, ``joint_accelerations``, ``joint_acceleration_sq`` (n, 8),
-        ``foot_contact_fraction`` (n, 4): the fraction of the call's substeps each lower leg touched."""
-        n = self.n_envs
-        f = self.np_float
-        out = dict(q=np.empty((n, N_Q), f), qd=np.empty((n, N_Q), f), foot_contacts=np.empty((n, N_LEGS), np.int32),
-                   body_contacts=np.empty(n, np.int32), blowup=np.empty(n, np.int32),
-                   mean_abs_torques=np.empty((n, N_JOINTS), f), joint_accelerations=np.empty((n, N_JOINTS), f),
-                   joint_acceleration_sq=np.empty((n, N_JOINTS), f), foot_contact_fraction=np.empty((n, N_LEGS), f))
-        self._read_outputs(out["q"], out["qd"], out["foot_contacts"], out["body_contacts"], out["blowup"],
-                           out["mean_abs_torques"], out["joint_accelerations"], out["joint_acceleration_sq"],
-                           out["foot_contact_fraction"])
+        ``foot_contact_fraction`` (n, 4): the fraction of the call's substeps each lower leg touched.
+        (The kernel fills one packed array, of which these are views: each ndarray argument of a
+        launch costs about as much as the launch itself, docs/throughput.md.)"""
+        packed = np.empty((self.n_envs, _OUT_WIDTH), self.np_float)
+        self._read_outputs(packed)
+        out = {k: packed[:, a:b] for k, (a, b) in _OUT_COLUMNS.items()}
+        for k in ("body_contacts", "blowup"):
+            out[k] = out[k][:, 0]
         for k in ("foot_contacts", "body_contacts", "blowup"):
-            out[k] = out[k].astype(bool)
+            out[k] = out[k] != 0
         return out
 
     def set_terrain(self, terrain: Union[Terrain, TerrainBatch], env_ids=None) -> None:
@@ -284,9 +313,10 @@ class Simulator:
             self._lidar()
             return self._read(self.lidar_out)
         ids = self._ids(env_ids)
+        out = np.empty((len(ids), self.n_rays), self.np_float)
         if len(ids):
-            self._lidar_ids(ids)
-        return self._read(self.lidar_out)[ids]
+            self._lidar_ids(ids, out)
+        return out
 
     def scan(self) -> None:
         """Cast the rays of every env into the device field, no copy back (for timing; see
@@ -423,51 +453,61 @@ class Simulator:
             for i in range(N_Q):
                 self.q[e, i] = q[r, i]
                 self.qd[e, i] = qd[r, i]
-            for c in range(self.consts.n_contact_points):
-                self.in_contact[e, c] = 0
-                self.anchor[e, c] = ti.Vector([0.0, 0.0])
-                self.contact_force[e, c] = ti.Vector([0.0, 0.0])
-            for j in range(N_JOINTS):
-                self.tau[e, j] = 0.0
-                self.tau_abs_mean[e, j] = 0.0
-                self.qdd_mean[e, j] = 0.0
-                self.qdd_sq_mean[e, j] = 0.0
-            for k in range(N_LEGS):
-                self.foot_contact[e, k] = 0
-                self.foot_contact_frac[e, k] = 0.0
-            for c in range(2 * N_LEGS):
-                self.seg_in[e, c] = 0
-                self.seg_force[e, c] = ti.Vector([0.0, 0.0])
-            self.body_contact[e] = 0
-            self.blowup[e] = 0
+            self._clear_env(e)
+
+    @ti.func
+    def _clear_env(self, e):
+        """Env e's contact state, outputs and blow-up flag cleared (a new state was set)."""
+        for c in range(self.consts.n_contact_points):
+            self.in_contact[e, c] = 0
+            self.anchor[e, c] = ti.Vector([0.0, 0.0])
+            self.contact_force[e, c] = ti.Vector([0.0, 0.0])
+        for j in range(N_JOINTS):
+            self.tau[e, j] = 0.0
+            self.tau_abs_mean[e, j] = 0.0
+            self.qdd_mean[e, j] = 0.0
+            self.qdd_sq_mean[e, j] = 0.0
+        for k in range(N_LEGS):
+            self.foot_contact[e, k] = 0
+            self.foot_contact_frac[e, k] = 0.0
+        for c in range(2 * N_LEGS):
+            self.seg_in[e, c] = 0
+            self.seg_force[e, c] = ti.Vector([0.0, 0.0])
+        self.body_contact[e] = 0
+        self.blowup[e] = 0
 
     @ti.kernel
-    def _set_controls(self, ids: ti.types.ndarray(), t: ti.types.ndarray(), f: ti.types.ndarray()):
+    def _reset_rows(self, ids: ti.types.ndarray(), rows: ti.types.ndarray()):
+        """Env ids[r] from row r of ``rows`` (_RESET_COLUMNS: q, qd, targets, body force), its
+        contact state cleared as by _set_state."""
         ti.loop_config(serialize=True)
         for r in range(ids.shape[0]):
             e = ids[r]
+            for i in range(N_Q):
+                self.q[e, i] = rows[r, _RESET_Q + i]
+                self.qd[e, i] = rows[r, _RESET_QD + i]
+            self._clear_env(e)
             for j in range(N_JOINTS):
-                self.target[e, j] = t[r, j]
-            self.body_force[e] = ti.Vector([f[r, 0], f[r, 1], f[r, 2]])
+                self.target[e, j] = rows[r, _RESET_T + j]
+            self.body_force[e] = ti.Vector([rows[r, _RESET_F], rows[r, _RESET_F + 1], rows[r, _RESET_F + 2]])
 
     @ti.kernel
-    def _read_outputs(self, q: ti.types.ndarray(), qd: ti.types.ndarray(), feet: ti.types.ndarray(),
-                      body: ti.types.ndarray(), blow: ti.types.ndarray(), tau: ti.types.ndarray(),
-                      qdd: ti.types.ndarray(), qdd_sq: ti.types.ndarray(), feet_frac: ti.types.ndarray()):
+    def _read_outputs(self, out: ti.types.ndarray()):
+        """Every output of env e into row e of ``out`` (n_envs, _OUT_WIDTH), columns _OUT_COLUMNS."""
         ti.loop_config(serialize=True)
         for e in range(self.n_envs):
-            for i in range(N_Q):
-                q[e, i] = self.q[e, i]
-                qd[e, i] = self.qd[e, i]
-            for k in range(N_LEGS):
-                feet[e, k] = self.foot_contact[e, k]
-                feet_frac[e, k] = self.foot_contact_frac[e, k]
-            for j in range(N_JOINTS):
-                tau[e, j] = self.tau_abs_mean[e, j]
-                qdd[e, j] = self.qdd_mean[e, j]
-                qdd_sq[e, j] = self.qdd_sq_mean[e, j]
-            body[e] = self.body_contact[e]
-            blow[e] = self.blowup[e]
+            for i in ti.static(range(N_Q)):
+                out[e, _OUT_Q + i] = self.q[e, i]
+                out[e, _OUT_QD + i] = self.qd[e, i]
+            for k in ti.static(range(N_LEGS)):
+                out[e, _OUT_FEET + k] = ti.cast(self.foot_contact[e, k], float)
+                out[e, _OUT_FEET_FRAC + k] = self.foot_contact_frac[e, k]
+            for j in ti.static(range(N_JOINTS)):
+                out[e, _OUT_TAU + j] = self.tau_abs_mean[e, j]
+                out[e, _OUT_QDD + j] = self.qdd_mean[e, j]
+                out[e, _OUT_QDD_SQ + j] = self.qdd_sq_mean[e, j]
+            out[e, _OUT_BODY] = ti.cast(self.body_contact[e], float)
+            out[e, _OUT_BLOWUP] = ti.cast(self.blowup[e], float)
 
     @ti.kernel
     def _sdf(self, ids: ti.types.ndarray(), p: ti.types.ndarray(), d: ti.types.ndarray(), n: ti.types.ndarray()):
@@ -800,10 +840,13 @@ class Simulator:
                                                   self.q[e, 2], self.ray_angles[r])
 
     @ti.kernel
-    def _lidar_ids(self, ids: ti.types.ndarray()):
+    def _lidar_ids(self, ids: ti.types.ndarray(), out: ti.types.ndarray()):
+        """The scans of envs ids[i] into the field and into row i of ``out`` (one launch)."""
         ti.loop_config(serialize=True)
         for i in range(ids.shape[0]):
             for r in range(self.n_rays):
                 e = ids[i]
-                self.lidar_out[e, r] = lidar_mod.cast(self.lidar_consts, self.terrain, e, self.q[e, 0], self.q[e, 1],
-                                                      self.q[e, 2], self.ray_angles[r])
+                d = lidar_mod.cast(self.lidar_consts, self.terrain, e, self.q[e, 0], self.q[e, 1], self.q[e, 2],
+                                   self.ray_angles[r])
+                self.lidar_out[e, r] = d
+                out[i, r] = d

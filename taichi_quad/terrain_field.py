@@ -102,32 +102,54 @@ class TerrainField:
                 hb.astype(f), corners.astype(f), n_corners.astype(np.int32)]
 
     def _upload(self, env_ids, tables):
+        """Write ``tables`` (as :meth:`tables` returns them) into the envs ``env_ids``: packed
+        into one float and one int array per call, since each ndarray argument of a launch costs
+        about as much as the launch itself (docs/throughput.md)."""
         if len(env_ids):
-            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), *[np.ascontiguousarray(t) for t in tables])
+            h, x0, dx, boxes, nb, gaps, ng, end, hb, corners, nc = tables
+            n = len(env_ids)
+            floats = np.concatenate([h.reshape(n, -1), x0.reshape(n, 1), dx.reshape(n, 1), boxes.reshape(n, -1),
+                                     gaps.reshape(n, -1), end.reshape(n, 1), hb.reshape(n, -1),
+                                     corners.reshape(n, -1)], axis=1)
+            width = 2 * self.n_samples + 3 + 4 * self.max_boxes + 3 * self.max_gaps + 2 * self.max_corners
+            if floats.shape[1] != width:  # a table of another capacity: the kernel's offsets would be wrong
+                raise ValueError(f"terrain tables of {floats.shape[1]} values per env, expected {width}")
+            ints = np.stack([nb, ng, nc], axis=1).astype(np.int32)
+            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), np.ascontiguousarray(floats),
+                        np.ascontiguousarray(ints))
 
     @ti.kernel
-    def _write(self, ids: ti.types.ndarray(), h: ti.types.ndarray(), x0: ti.types.ndarray(),
-               dx: ti.types.ndarray(), boxes: ti.types.ndarray(), nb: ti.types.ndarray(),
-               gaps: ti.types.ndarray(), ng: ti.types.ndarray(), end: ti.types.ndarray(),
-               hb: ti.types.ndarray(), corners: ti.types.ndarray(), nc: ti.types.ndarray()):
+    def _write(self, ids: ti.types.ndarray(), f: ti.types.ndarray(), nums: ti.types.ndarray()):
+        """Row r of ``f`` (heights, x0, dx, boxes, gaps, end, height bounds, corners, as
+        :meth:`_upload` packs them) and of ``nums`` (box, gap and corner counts) into env ids[r]."""
         ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
+        S = ti.static(self.n_samples)
+        o_x0 = ti.static(S)
+        o_box = ti.static(S + 2)
+        o_gap = ti.static(o_box + 4 * self.max_boxes)
+        o_end = ti.static(o_gap + 3 * self.max_gaps)
+        o_hb = ti.static(o_end + 1)
+        o_cor = ti.static(o_hb + S)
         for r in range(ids.shape[0]):
             e = ids[r]
-            for i in range(self.n_samples):
-                self.h[e, i] = h[r, i]
-                self.hbound[e, i] = hb[r, i]
-            self.x0[e] = x0[r]
-            self.dx[e] = dx[r]
+            for i in range(S):
+                self.h[e, i] = f[r, i]
+                self.hbound[e, i] = f[r, o_hb + i]
+            self.x0[e] = f[r, o_x0]
+            self.dx[e] = f[r, o_x0 + 1]
             for b in range(self.max_boxes):
-                self.boxes[e, b] = ti.Vector([boxes[r, b, 0], boxes[r, b, 1], boxes[r, b, 2], boxes[r, b, 3]])
+                k = o_box + 4 * b
+                self.boxes[e, b] = ti.Vector([f[r, k], f[r, k + 1], f[r, k + 2], f[r, k + 3]])
             for g in range(self.max_gaps):
-                self.gaps[e, g] = ti.Vector([gaps[r, g, 0], gaps[r, g, 1], gaps[r, g, 2]])
+                k = o_gap + 3 * g
+                self.gaps[e, g] = ti.Vector([f[r, k], f[r, k + 1], f[r, k + 2]])
             for c in range(self.max_corners):
-                self.corners[e, c] = ti.Vector([corners[r, c, 0], corners[r, c, 1]])
-            self.n_corners[e] = nc[r]
-            self.n_boxes[e] = nb[r]
-            self.n_gaps[e] = ng[r]
-            self.end_x[e] = end[r]
+                k = o_cor + 2 * c
+                self.corners[e, c] = ti.Vector([f[r, k], f[r, k + 1]])
+            self.end_x[e] = f[r, o_end]
+            self.n_boxes[e] = nums[r, 0]
+            self.n_gaps[e] = nums[r, 1]
+            self.n_corners[e] = nums[r, 2]
 
     @ti.func
     def ground(self, e, x):
