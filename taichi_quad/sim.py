@@ -180,14 +180,15 @@ class Simulator:
         None).  Contact anchors, flags, outputs and the blow-up flag of those envs are cleared.
         Joint angles outside the joint limits (when enforced) raise ``ValueError``."""
         ids = self._ids(env_ids)
-        q = self._rows("q", q, len(ids), N_Q)
-        qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, len(ids), N_Q)
-        self._check_joint_limits(q)
+        q, qd = self._checked_state(len(ids), q, qd)
         if len(ids):
             self._set_state(ids, q, qd)
 
-    def _check_joint_limits(self, q) -> None:
-        """``ValueError`` if a joint angle of q (n, 11) lies outside its limits (when enforced)."""
+    def _checked_state(self, n, q, qd):
+        """(q, qd) as (n, 11) arrays of the simulator's float type (qd zeros if None); a
+        ``ValueError`` if a joint angle lies outside its limits (when enforced)."""
+        q = self._rows("q", q, n, N_Q)
+        qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, n, N_Q)
         cfg = self.config
         if cfg.joint_limits:
             lo = np.array(cfg.joint_lower) - 1e-6
@@ -199,6 +200,7 @@ class Simulator:
                     f"q: joint {j} of row {r} is {q[r, 3 + j]:.4f} rad, outside its limits "
                     f"[{cfg.joint_lower[j]}, {cfg.joint_upper[j]}]"
                 )
+        return q, qd
 
     def get_state(self, env_ids=None):
         """NumPy copies ``(q, qd)``, each (n, 11)."""
@@ -233,9 +235,7 @@ class Simulator:
         """:meth:`set_state` plus, in the same launch, new joint targets (n, 8) and body forces
         (n, 3) for the envs ``env_ids`` (each None: targets = q's joint angles, force = 0)."""
         ids = self._ids(env_ids)
-        q = self._rows("q", q, len(ids), N_Q)
-        qd = np.zeros_like(q) if qd is None else self._rows("qd", qd, len(ids), N_Q)
-        self._check_joint_limits(q)
+        q, qd = self._checked_state(len(ids), q, qd)
         rows = np.empty((len(ids), _RESET_WIDTH), self.np_float)
         c = _RESET_COLUMNS
         rows[:, slice(*c["q"])] = q

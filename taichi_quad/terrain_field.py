@@ -39,6 +39,14 @@ class TerrainField:
         self.max_corners = 4 * self.max_boxes + 2 * self.max_gaps
         self.corners = ti.Vector.field(2, float, shape=(n_envs, self.max_corners))
         self.n_corners = ti.field(ti.i32, shape=n_envs)
+        # the packed row of one env's course (tables, _write): the first column of each block
+        self._col = {}
+        at = 0
+        for name, w in (("h", n_samples), ("x0", 1), ("dx", 1), ("boxes", 4 * self.max_boxes),
+                        ("gaps", 3 * self.max_gaps), ("end", 1), ("hbound", n_samples), ("corners", 2 * self.max_corners)):
+            self._col[name] = at
+            at += w
+        self._width = at
         self.bound_halfwidth = float(bound_halfwidth)
         self.dx.fill(1.0)
 
@@ -78,8 +86,11 @@ class TerrainField:
         return (self.n_samples, self.max_boxes, self.max_gaps, self.bound_halfwidth, str(self.h.dtype))
 
     def tables(self, batch: TerrainBatch) -> list:
-        """The arrays :meth:`write` uploads for ``batch``, one row per terrain: padded
-        heights, x0, dx, boxes, counts, gaps, counts, end, height bounds, corners, counts."""
+        """The arrays :meth:`write` uploads for ``batch``, one row per terrain: the floats
+        (padded heights, x0, dx, boxes, gaps, end, height bounds, corners) packed into one
+        (n, width) array, and the box, gap and corner counts as one (n, 3) int array.  Packed
+        because each ndarray argument of a launch costs about as much as the launch itself
+        (docs/throughput.md), and here, where a :class:`CoursePool` keeps the result per batch."""
         err = self.capacity_error(batch)
         if err:
             raise ValueError(f"set_terrain: {err}")
@@ -97,46 +108,38 @@ class TerrainField:
         corners, n_corners = terrain_corners(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64),
                                              boxes, batch.n_boxes, gaps, batch.n_gaps)
         f = np.float64 if self.h.dtype == ti.f64 else np.float32
-        return [h.astype(f), np.asarray(batch.x0, f), np.asarray(batch.dx, f), boxes.astype(f),
-                batch.n_boxes.astype(np.int32), gaps.astype(f), batch.n_gaps.astype(np.int32), end.astype(f),
-                hb.astype(f), corners.astype(f), n_corners.astype(np.int32)]
+        floats = np.concatenate([h, np.asarray(batch.x0).reshape(n, 1), np.asarray(batch.dx).reshape(n, 1),
+                                 boxes.reshape(n, -1), gaps.reshape(n, -1), end.reshape(n, 1), hb,
+                                 corners.reshape(n, -1)], axis=1).astype(f)
+        if floats.shape[1] != self._width:  # the kernel's offsets would be wrong
+            raise ValueError(f"terrain tables of {floats.shape[1]} values per env, expected {self._width}")
+        ints = np.stack([batch.n_boxes, batch.n_gaps, n_corners], axis=1).astype(np.int32)
+        return [floats, ints]
 
     def _upload(self, env_ids, tables):
-        """Write ``tables`` (as :meth:`tables` returns them) into the envs ``env_ids``: packed
-        into one float and one int array per call, since each ndarray argument of a launch costs
-        about as much as the launch itself (docs/throughput.md)."""
         if len(env_ids):
-            h, x0, dx, boxes, nb, gaps, ng, end, hb, corners, nc = tables
-            n = len(env_ids)
-            floats = np.concatenate([h.reshape(n, -1), x0.reshape(n, 1), dx.reshape(n, 1), boxes.reshape(n, -1),
-                                     gaps.reshape(n, -1), end.reshape(n, 1), hb.reshape(n, -1),
-                                     corners.reshape(n, -1)], axis=1)
-            width = 2 * self.n_samples + 3 + 4 * self.max_boxes + 3 * self.max_gaps + 2 * self.max_corners
-            if floats.shape[1] != width:  # a table of another capacity: the kernel's offsets would be wrong
-                raise ValueError(f"terrain tables of {floats.shape[1]} values per env, expected {width}")
-            ints = np.stack([nb, ng, nc], axis=1).astype(np.int32)
-            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), np.ascontiguousarray(floats),
-                        np.ascontiguousarray(ints))
+            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), *[np.ascontiguousarray(t) for t in tables])
 
     @ti.kernel
     def _write(self, ids: ti.types.ndarray(), f: ti.types.ndarray(), nums: ti.types.ndarray()):
-        """Row r of ``f`` (heights, x0, dx, boxes, gaps, end, height bounds, corners, as
-        :meth:`_upload` packs them) and of ``nums`` (box, gap and corner counts) into env ids[r]."""
+        """Row r of ``f`` and of ``nums`` (as :meth:`tables` packs them) into env ids[r]."""
         ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
         S = ti.static(self.n_samples)
-        o_x0 = ti.static(S)
-        o_box = ti.static(S + 2)
-        o_gap = ti.static(o_box + 4 * self.max_boxes)
-        o_end = ti.static(o_gap + 3 * self.max_gaps)
-        o_hb = ti.static(o_end + 1)
-        o_cor = ti.static(o_hb + S)
+        o_h = ti.static(self._col["h"])
+        o_x0 = ti.static(self._col["x0"])
+        o_dx = ti.static(self._col["dx"])
+        o_box = ti.static(self._col["boxes"])
+        o_gap = ti.static(self._col["gaps"])
+        o_end = ti.static(self._col["end"])
+        o_hb = ti.static(self._col["hbound"])
+        o_cor = ti.static(self._col["corners"])
         for r in range(ids.shape[0]):
             e = ids[r]
             for i in range(S):
-                self.h[e, i] = f[r, i]
+                self.h[e, i] = f[r, o_h + i]
                 self.hbound[e, i] = f[r, o_hb + i]
             self.x0[e] = f[r, o_x0]
-            self.dx[e] = f[r, o_x0 + 1]
+            self.dx[e] = f[r, o_dx]
             for b in range(self.max_boxes):
                 k = o_box + 4 * b
                 self.boxes[e, b] = ti.Vector([f[r, k], f[r, k + 1], f[r, k + 2], f[r, k + 3]])
