@@ -14,6 +14,15 @@ then reported as failed while the sweep goes on; re-running the same command res
 (Ray's trial folders) and, beside them, ``summary.json`` and ``summary.md``: per experiment the
 mean over seeds and a 95 % t confidence interval of success and fall rates (rough, flat), mean
 speed, env steps and wall clock per trial.
+
+What a sweep keeps for a new machine (small, and what git holds of a study): per trial folder
+``params.json`` (the trial's config), ``config.json`` (the trainer's, with its commit),
+``eval.json`` (the test courses), ``trial.json`` (its status and last reported result: what
+:func:`summarise` reads) and ``curve.csv`` (the learning curve, at most :data:`CURVE_ROWS` rows).
+Ray's own state (``experiment_state-*.json``, ``tuner.pkl``), the checkpoints and the full
+``metrics.jsonl`` stay on the machine that ran it.  :func:`read_sweep` summarises from Ray's state
+where it is there and from the trial records where it is not (a fresh clone), so trials of
+several runs of one sweep name, on several machines, merge into one summary.
 """
 import json
 import math
@@ -31,6 +40,11 @@ from .experiments import EXPERIMENTS, flags
 _T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
          2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
 EVAL_KEYS = ("success_rate", "fall_rate", "mean_speed")
+TRIAL_RECORD = "trial.json"  # a trial's config, last reported result and error: what summarise reads
+CURVE = "curve.csv"  # a trial's learning curve, thinned from its metrics.jsonl
+CURVE_ROWS = 100  # at most this many iterations in curve.csv (evenly spaced, the last one always)
+CURVE_COLUMNS = ("iteration", "global_step", "wall_s", "steps_per_s", "episode_return", "episode_length",
+                 "success_rate", "fall_rate", "entropy", "kl")
 
 
 def t_interval(xs):
@@ -70,6 +84,15 @@ def trial(config: dict) -> None:
 
     ctx = tune.get_context()
     trial_dir = Path(ctx.get_trial_dir())
+    prior = (config.get("prior") or {}).get(f"{config['name']}:{config['seed']}")
+    if prior is not None:
+        # finished in an earlier run of this sweep whose Ray state is not here (another machine):
+        # its record stands; report its result again instead of training anew
+        rec = json.loads((trial_dir.parent / prior / TRIAL_RECORD).read_text())
+        write_trial_record(trial_dir, config, rec["metrics"], None, machine=rec.get("machine"))
+        (trial_dir / "prior.txt").write_text(prior + "\n")
+        tune.report(rec["metrics"])
+        return
     # one line per start of this trial (retries, restored sweeps); kept in the checkpoints too,
     # since a restored sweep starts from a fresh local trial folder
     attempts = trial_dir / "attempts.txt"
@@ -138,7 +161,130 @@ def _train_and_evaluate(config, argv, run_dir, trial_dir, attempts):
     for terrain in ("rough", "flat"):
         for k in EVAL_KEYS:
             final[f"eval_{terrain}_{k}"] = float(ev[terrain][k])
+    write_curve(trial_dir / "metrics.jsonl", trial_dir / CURVE)
+    write_trial_record(trial_dir, config, final, None)
     _report(final, (last, run_dir / "metrics.jsonl", attempts, trial_dir / "eval.json"))
+
+
+# ----------------------------------------------------------------------------- what git keeps of a trial
+def _kept_result(metrics: dict) -> dict:
+    """The keys of a reported result that a summary reads (Ray's bookkeeping left out)."""
+    keep = ("done_training", "iteration", "global_step", "train_wall_s", "trial_wall_s")
+    return {k: v for k, v in (metrics or {}).items() if k in keep or k.startswith("eval_")}
+
+
+def write_trial_record(trial_dir, config, metrics, error, machine=None) -> None:
+    """``trial.json`` of a trial folder: its config (None if it never started), its last reported
+    result (the keys a summary reads), its error (the text, or None) and the machine it ran on
+    (default: the one an earlier record of this folder names, else this one)."""
+    from .provenance import machine as this_machine
+
+    rec_path = Path(trial_dir) / TRIAL_RECORD
+    if machine is None and rec_path.is_file():
+        machine = json.loads(rec_path.read_text()).get("machine")
+    config = None if not config else {k: config[k] for k in ("name", "seed", "total_steps", "extra", "eval_episodes",
+                                                             "eval_seed_base") if k in config}
+    rec = dict(config=config, metrics=_kept_result(metrics), error=None if error is None else str(error),
+               machine=machine or this_machine())
+    rec_path.write_text(json.dumps(rec, indent=1) + "\n")
+
+
+def _trial_machine(r):
+    """The machine a trial ran on (from its ``trial.json``), or None."""
+    try:
+        return json.loads((Path(str(r.path)) / TRIAL_RECORD).read_text()).get("machine")
+    except (OSError, ValueError, TypeError):
+        return None
+
+
+def write_trial_records(grid) -> None:
+    """A ``trial.json`` in every trial folder of a Tune result grid that has one."""
+    for r in grid:
+        d = Path(str(r.path))
+        if d.is_dir():
+            write_trial_record(d, r.config, r.metrics, r.error)
+
+
+def write_curve(metrics_jsonl, out_csv, max_rows: int = CURVE_ROWS) -> int:
+    """The learning curve of a run's ``metrics.jsonl`` as a CSV of :data:`CURVE_COLUMNS` and
+    the reward terms, at most ``max_rows`` rows evenly spaced over the iterations (the last one
+    always), 5 significant digits; returns the rows written (0 if there is no log)."""
+    p = Path(metrics_jsonl)
+    rows = [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.is_file() else []
+    if not rows:
+        return 0
+    if max_rows < 2:
+        raise ValueError(f"max_rows: must be >= 2, got {max_rows}")
+    terms = sorted({k for r in rows for k in r if k.startswith("reward_") and k != "reward_per_step"})
+    cols = [c for c in CURVE_COLUMNS if any(c in r for r in rows)] + terms
+    n = len(rows)
+    picks = sorted({round(i * (n - 1) / (max_rows - 1)) for i in range(max_rows)}) if n > max_rows else range(n)
+
+    def cell(v):
+        if v is None:
+            return ""
+        return str(v) if isinstance(v, int) else f"{v:.5g}"
+
+    lines = [",".join(cols)] + [",".join(cell(rows[i].get(c)) for c in cols) for i in picks]
+    Path(out_csv).write_text("\n".join(lines) + "\n")
+    return len(lines) - 1
+
+
+def finished_trials(path) -> dict:
+    """{"experiment:seed": trial folder name} of the finished trials a sweep folder's records
+    hold (the original where a later run reported it again)."""
+    out = {}
+    for r in read_trials(path):
+        if r.error is None and (r.metrics or {}).get("done_training") and r.config:
+            out[f"{r.config['name']}:{int(r.config['seed'])}"] = Path(r.path).name
+    return out
+
+
+def _rank(r) -> tuple:
+    """Which of several records of one (experiment, seed) a summary takes: a finished one
+    (the original before a later run's copy), else a failed one, else the furthest along."""
+    m = r.metrics or {}
+    finished = r.error is None and bool(m.get("done_training"))
+    return (finished, not getattr(r, "copy", False), r.error is not None, m.get("global_step") or -1, str(r.path))
+
+
+def read_trials(path) -> list:
+    """The trials of a sweep folder from what it holds without Ray's state: one record per
+    ``trial_*`` folder (``config``, ``metrics``, ``error``, ``path``, as a Tune result has them),
+    from its ``trial.json``; a folder without one is a trial that has not finished (its last
+    iteration from ``curve.csv``) or, with Ray's ``error.txt``, one that failed."""
+    from types import SimpleNamespace
+
+    out = []
+    for d in sorted(Path(path).glob("trial_*")):
+        if not d.is_dir():
+            continue
+        rec = d / TRIAL_RECORD
+        if rec.is_file():
+            r = json.loads(rec.read_text())
+            err = r.get("error")
+            out.append(SimpleNamespace(config=r.get("config"), metrics=r.get("metrics") or {},
+                                       error=None if err is None else RuntimeError(err), path=str(d)))
+            continue
+        config = json.loads((d / "params.json").read_text()) if (d / "params.json").is_file() else None
+        metrics = {}
+        curve = d / CURVE
+        if curve.is_file():
+            head, *body = curve.read_text().splitlines()
+            if body:
+                last = dict(zip(head.split(","), body[-1].split(",")))
+                metrics = dict(iteration=int(last["iteration"]), global_step=int(last["global_step"]))
+        err = d / "error.txt"
+        out.append(SimpleNamespace(config=config, metrics=metrics,
+                                   error=RuntimeError(err.read_text()) if err.is_file() else None, path=str(d)))
+    for r in out:
+        r.copy = (Path(r.path) / "prior.txt").is_file()
+    best = {}
+    for r in out:  # one record per (experiment, seed): runs of one sweep on several machines merge
+        k = _trial_key(r)
+        if k not in best or _rank(r) > _rank(best[k]):
+            best[k] = r
+    return sorted(best.values(), key=lambda r: str(r.path))
 
 
 # ----------------------------------------------------------------------------- the driver
@@ -194,12 +340,18 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
         ray.init(address=address or os.environ.get("RAY_ADDRESS"), log_to_driver=verbose > 1,
                  include_dashboard=False, runtime_env=_runtime_env())
     fail = dict(fail or {})
+    restorable = tune.Tuner.can_restore(str(path))
+    # without Ray's state, the trials an earlier run finished (the records git holds) are not rerun
+    prior = {} if restorable or not path.is_dir() else finished_trials(path)
+    if prior:
+        print(f"[sweep] {path}: no Ray state; {len(prior)} finished trial(s) from the trial records are kept",
+              flush=True)
     space = dict(name=tune.grid_search(list(names)), seed=tune.grid_search([int(s) for s in seeds]),
                  cpus=int(cpus_per_trial), total_steps=total_steps, extra=list(extra), eval_episodes=int(eval_episodes),
                  eval_seed_base=int(EVAL_SEED_BASE if eval_seed_base is None else eval_seed_base),
-                 fail_map=fail)
+                 fail_map=fail, prior=prior)
     trainable = tune.with_resources(trial, {"cpu": int(cpus_per_trial)})
-    if tune.Tuner.can_restore(str(path)):
+    if restorable:
         print(f"[sweep] resuming {path} (finished trials are kept; failed ones are not rerun)", flush=True)
         tuner = tune.Tuner.restore(str(path), trainable=trainable, resume_unfinished=True, resume_errored=False)
     else:
@@ -210,6 +362,7 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
                 checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
                 failure_config=tune.FailureConfig(max_failures=max_failures)))
     grid = tuner.fit()
+    write_trial_records(grid)
     summary = summarise(grid, sweep_name)
     _write_summary(path, summary)
     return summary
@@ -221,16 +374,35 @@ def _write_summary(path: Path, summary: dict) -> None:
     (path / "summary.md").write_text(markdown(summary))
 
 
-def read_sweep(sweep_name: str, storage, write: bool = True) -> dict:
+def read_sweep(sweep_name: str, storage, write: bool = True, source: str = "auto") -> dict:
     """The summary of sweep ``sweep_name`` as it stands (finished, failed and unfinished trials),
     read from its folder under ``storage`` without starting Ray or training anything; safe while
-    the sweep runs.  With ``write``, also ``summary.{json,md}`` (marked partial if so)."""
-    from ray import tune
-
+    the sweep runs.  ``source``: ``"ray"`` (Ray's state: it also knows the trials not started
+    yet, and refreshes each ``trial.json``), ``"trials"`` (the trial folders' records, what git
+    holds) or ``"auto"`` (Ray's state where it is there).  With ``write``, also
+    ``summary.{json,md}`` (marked partial if so)."""
+    if source not in ("auto", "ray", "trials"):
+        raise ValueError(f"source: expected 'auto', 'ray' or 'trials', got {source!r}")
     path = Path(storage).resolve() / sweep_name
-    if not tune.Tuner.can_restore(str(path)):
-        raise ValueError(f"{path}: no sweep there (run experiments/sweep.py --name {sweep_name} first)")
-    grid = tune.Tuner.restore(str(path), trainable=tune.with_resources(trial, {"cpu": 1})).get_results()
+    use_ray = source == "ray"
+    if source == "auto":
+        try:
+            from ray import tune
+
+            use_ray = tune.Tuner.can_restore(str(path))
+        except ImportError:
+            use_ray = False
+    if use_ray:
+        from ray import tune
+
+        if not tune.Tuner.can_restore(str(path)):
+            raise ValueError(f"{path}: no Ray state of a sweep there")
+        grid = tune.Tuner.restore(str(path), trainable=tune.with_resources(trial, {"cpu": 1})).get_results()
+        write_trial_records(grid)
+    else:
+        grid = read_trials(path)
+        if not grid:
+            raise ValueError(f"{path}: no sweep there (run experiments/sweep.py --name {sweep_name} first)")
     summary = summarise(grid, sweep_name)
     if write:
         _write_summary(path, summary)
@@ -292,11 +464,16 @@ def summarise(grid, sweep_name: str) -> dict:
     complete = not any(r["unfinished"] for r in rows.values())
     out = dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
                complete=complete, rows=rows)
-    # the code the trials ran (each trial's config.json), which a summary read later may not share
+    # the code the trials ran (each trial's config.json) and the machines they ran on (trial.json),
+    # which a summary read later, elsewhere, may not share
     commits = sorted({c for c in (_trial_commit(r) for r in grid) if c})
     if commits:
         out["summarised_at"] = out["commit"]
         out["commit"] = ", ".join(commits)
+    machines = sorted({m for m in (_trial_machine(r) for r in grid) if m})
+    if machines and machines != [out["machine"]]:
+        out["summarised_on"] = out["machine"]
+        out["machine"] = ", ".join(machines)
     return out
 
 

@@ -80,3 +80,30 @@ def test_repository_tables_are_up_to_date():
     r = subprocess.run([sys.executable, str(ROOT / "experiments" / "readme_tables.py"), "--check"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _close(a, b):
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == pytest.approx(b, rel=1e-12, abs=1e-15)
+    return a == b
+
+
+@pytest.mark.parametrize("sweep", sorted(p.name for p in (ROOT / "experiments" / "sweeps").iterdir() if p.is_dir()))
+def test_each_committed_summary_is_what_its_trial_records_give(sweep):
+    """A sweep's summary.json is a product of its trials' records (trial.json), which is all git
+    keeps of them: summarised afresh, without Ray's state, it gives the same rows and commits."""
+    from taichi_quad.sweep import read_sweep
+
+    committed = json.loads((ROOT / "experiments" / "sweeps" / sweep / "summary.json").read_text())
+    fresh = read_sweep(sweep, ROOT / "experiments" / "sweeps", write=False, source="trials")
+    key = lambda r: sorted(r, key=lambda t: t["seed"])  # noqa: E731
+    for name, row in committed["rows"].items():
+        got = fresh["rows"][name]
+        assert _close({k: v for k, v in row.items() if k != "trials"}, {k: v for k, v in got.items() if k != "trials"})
+        assert _close(key(row["trials"]), key(got["trials"]))
+    assert set(fresh["rows"]) == set(committed["rows"])
+    assert fresh["commit"] == committed["commit"] and fresh["machine"] == committed["machine"]

@@ -57,6 +57,28 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     assert len(s3["rows"]["exp4_static_vx4"]["failed"]) == 1 and not s3["rows"]["exp4_static_vx4"]["unfinished"]
     with pytest.raises(ValueError, match="no sweep there"):
         read_sweep("no_such_sweep", tmp_path)
+    # what git keeps of a trial: its record and a thinned learning curve
+    rec = json.loads((trial_good / "trial.json").read_text())
+    assert rec["config"]["name"] == "exp5_drs" and rec["metrics"]["done_training"] == 1 and rec["machine"]
+    curve = (trial_good / "curve.csv").read_text().splitlines()
+    assert curve[0].startswith("iteration,global_step") and [int(r.split(",")[0]) for r in curve[1:]] == [1, 2, 3]
+    # a new machine: Ray's state is gone, the trial folders' small files remain
+    for f in path.iterdir():
+        if f.is_file() and not f.name.startswith("summary"):
+            f.unlink()
+    for f in path.glob("trial_*/metrics.jsonl"):
+        f.unlink()
+    s4 = read_sweep("tiny", tmp_path, write=False)  # summarised from the records alone
+    assert s4["rows"]["exp5_drs"]["trials"] == good["trials"]
+    assert len(s4["rows"]["exp4_static_vx4"]["failed"]) == 1
+    with pytest.raises(ValueError, match="no Ray state"):
+        read_sweep("tiny", tmp_path, source="ray")
+    # and run again there: the finished trial is reported from its record, not trained again
+    s5 = run_sweep(**dict(kw, names=["exp5_drs"]))
+    assert s5["rows"]["exp5_drs"]["trials"] == good["trials"]
+    originals = [d for d in path.glob("trial_*name=exp5_drs*") if not (d / "prior.txt").is_file()]
+    assert len(originals) == 1 and len((originals[0] / "attempts.txt").read_text().splitlines()) == 1
+    assert read_sweep("tiny", tmp_path, write=False, source="trials")["rows"]["exp5_drs"]["trials"] == good["trials"]
 
 
 def test_summary_of_a_sweep_in_progress():
