@@ -61,7 +61,7 @@ def main():
     r1 = tq.QuadVecEnv(num_envs=1, render_mode="rgb_array")
     r1.reset(seed=0)
     r1.step(np.zeros((1, N_JOINTS), np.float32))
-    k, el = timed(r1.render, 2.0)
+    k, el = timed(r1.frame, 2.0)
     res["render_fps_600x400"] = k / el
     write_json(args.out, res)
     print(json.dumps(res, indent=1))

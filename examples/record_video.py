@@ -35,7 +35,7 @@ def main():
     env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
     stance = env.stance_action
-    frames = [env.render()]
+    frames = [env.frame(0)]
     t_render = 0.0
     for t in range(args.steps):
         if args.policy == "random":
@@ -49,7 +49,7 @@ def main():
             a[1::2] += 0.25 * np.array([np.cos(ph), np.cos(ph), np.cos(ph + np.pi), np.cos(ph + np.pi)])
         _, r, term, trunc, info = env.step(np.clip(a, -1, 1)[None].astype(np.float32))
         t0 = time.perf_counter()
-        frames.append(env.render())
+        frames.append(env.frame(0))
         t_render += time.perf_counter() - t0
         if term[0] or trunc[0]:
             why = "fell" if info["fell"][0] else "success" if info["success"][0] else "time limit"

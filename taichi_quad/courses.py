@@ -7,7 +7,7 @@ draws ``n`` independent courses as one :class:`~taichi_quad.terrain.TerrainBatch
 Named presets (:data:`COURSES`, :func:`course_config`):
 
 * ``default``: the paper-sized course of ``TaichiQuad-v0`` (gaps 1.5-4 m, stumps 0.5-2 m);
-* ``challenging``: the course of ``TaichiQuad-v1``, obstacles sized so that the robot has to
+* ``challenging``: the course of ``TaichiQuadChallenging-v0``, obstacles sized so that the robot has to
   see them (gaps 3-7 m against a 9.1 m body, stumps 1.5-3 m against a knee ~1.7 m above the
   ground); docs/challenging.md says how the ranges were chosen.
 

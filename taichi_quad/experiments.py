@@ -45,7 +45,7 @@ EXPERIMENTS = {
                      (91, 7), (92, 5)),
     "paper_gains": ("5 with the paper's gains (Kp 100, Kd 2/1)", "--reward drs --gains paper --total-steps 2000000", (91, 7),
                     (92, 5)),
-    # the challenging course (TaichiQuad-v1): docs/challenging.md
+    # the challenging course (TaichiQuadChallenging-v0): docs/challenging.md
     "hard_drs": ("DRS, vx=4, challenging course", "--reward drs --course challenging", None, None),
     "hard_blind_drs": ("DRS, blind, challenging course", "--reward drs --blind true --course challenging", None, None),
     "hard_drs_curriculum": ("DRS, challenging course, terrain curriculum",

@@ -1,4 +1,4 @@
-"""Course presets (default, challenging), the TaichiQuad-v1 ids and the terrain curriculum."""
+"""Course presets (default, challenging), their env ids and the terrain curriculum."""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -39,14 +39,16 @@ def test_obstacle_sizes_follow_the_preset_and_the_level():
                                   0.5 * (hard.gap_width[1] + hard.easy_gap_width[1])))
 
 
-def test_v1_ids_and_the_trainer_config_pick_the_challenging_course(f32):
-    env = gym.make_vec("TaichiQuad-v1", num_envs=2)
+def test_challenging_ids_and_the_trainer_config_pick_the_challenging_course(f32):
+    env = gym.make_vec("TaichiQuadChallenging-v0", num_envs=2)
     assert env.config.course == course_config("challenging") and env.config.course.rough
-    flat = gym.make_vec("TaichiQuadFlat-v1", num_envs=2, course=None, config=tq.envs.EnvConfig())
+    with pytest.warns(DeprecationWarning, match="TaichiQuadChallengingFlat-v0"):
+        flat = gym.make_vec("TaichiQuadFlat-v1", num_envs=2, course=None, config=tq.envs.EnvConfig())
     assert flat.config.course.gap_width == tq.CourseConfig().gap_width  # course=None keeps the config's
     from taichi_quad.rl.config import PPOConfig
 
-    assert PPOConfig(env_id="TaichiQuad-v1").course_name == "challenging"
+    assert PPOConfig(env_id="TaichiQuadChallenging-v0").course_name == "challenging"
+    assert PPOConfig(env_id="TaichiQuad-v1").course_name == "challenging"  # the deprecated id
     assert PPOConfig(course="challenging").env_config().course.gap_width == course_config("challenging").gap_width
     # course.* overrides apply on top of the preset
     cfg = PPOConfig(course="challenging", env_kw="course.gap_depth=5").env_config()

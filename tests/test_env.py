@@ -1,4 +1,8 @@
 """Gymnasium environments: layout, rewards, termination, autoreset, checker, bad input."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import gymnasium as gym
@@ -246,22 +250,67 @@ def test_same_step_autoreset_final_obs_and_masks():
             assert f"_{k}" in info and v.shape[0] == 3
 
 
-def test_check_env_and_registered_ids(monkeypatch):
-    from gymnasium.utils.env_checker import check_env
+CHECK_EVERY_ID = """
+import warnings
+import gymnasium as gym
+import taichi_quad as tq
+from gymnasium.utils.env_checker import check_env
+from taichi_quad.envs.viewer import ViewerWarning
 
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # check_env opens every render mode, "human" too
+tq.init("cpu")
+ids = [i for i in gym.registry if i.startswith("TaichiQuad")]
+for env_id in ids:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make(env_id)
+        check_env(env.unwrapped)  # every check, the render check in both modes included
+        env.close()
+        env.close()
+    msgs = [str(w.message) for w in caught]
+    viewer = [m for m, w in zip(msgs, caught) if issubclass(w.category, ViewerWarning)]
+    # the human-mode env check_env made drew off-screen, and said so once, with the hint
+    assert len(viewer) == 1 and "analysis/video.py" in viewer[0], (env_id, msgs)
+    assert not [m for m in msgs if "out of date" in m], (env_id, msgs)
+    deprecated = [m for m, w in zip(msgs, caught) if issubclass(w.category, DeprecationWarning) and "TaichiQuad" in m]
+    assert bool(deprecated) == (env_id in tq.envs.DEPRECATED_IDS), (env_id, msgs)
+print("checked", " ".join(ids))
+"""
 
+
+def test_check_env_passes_on_every_registered_id_without_a_display(tmp_path):
+    """Gymnasium's checker re-creates the env in every advertised render mode, "human" too: on a
+    machine without a display (no DISPLAY, WAYLAND_DISPLAY or SDL_VIDEODRIVER) it must pass."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
+    r = subprocess.run([sys.executable, "-c", CHECK_EVERY_ID], capture_output=True, text=True, timeout=1500,
+                       cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    checked = r.stdout.strip().splitlines()[-1].split()[1:]
+    assert set(checked) == set(tq.envs.ENV_IDS) | set(tq.envs.DEPRECATED_IDS)
+
+
+def test_registered_ids_and_the_vector_render_contract():
+    assert set(tq.envs.ENV_IDS) == {"TaichiQuad-v0", "TaichiQuadFlat-v0", "TaichiQuadChallenging-v0",
+                                    "TaichiQuadChallengingFlat-v0"}
+    assert tq.envs.env_kwargs("TaichiQuad-v1") == tq.envs.env_kwargs("TaichiQuadChallenging-v0")
     env = gym.make("TaichiQuad-v0")
-    check_env(env.unwrapped)
     assert env.unwrapped.config.course.rough
     flat = gym.make("TaichiQuadFlat-v0")
     assert not flat.unwrapped.config.course.rough
-    vec = gym.make_vec("TaichiQuad-v0", num_envs=5)
+    vec = gym.make_vec("TaichiQuad-v0", num_envs=5, render_mode="rgb_array", render_size=(60, 40))
     assert isinstance(vec, tq.QuadVecEnv) and vec.num_envs == 5
+    assert vec.render() is None  # nothing to draw before the first reset
     obs, _ = vec.reset(seed=0)
     assert obs.shape == (5, 44)
+    frames = vec.render()  # Gymnasium 1.x vector envs: one frame per env, before the first step too
+    assert isinstance(frames, tuple) and len(frames) == 5
+    assert all(f.shape == (40, 60, 3) and f.dtype == np.uint8 for f in frames)
+    assert np.array_equal(frames[3], vec.frame(3)) and not np.array_equal(frames[0], frames[3])
     obs, r, term, trunc, info = vec.step(vec.action_space.sample())
     assert r.shape == (5,) and term.dtype == bool
+    with pytest.raises(ValueError, match="i: must be in"):
+        vec.frame(5)
+    vec.close()
+    vec.close()  # safe twice, and without a window
 
 
 # Gymnasium's vector wrappers (RecordEpisodeStatistics and the others) in each autoreset mode:
@@ -371,8 +420,10 @@ def test_same_seed_same_trajectory():
 
 def test_single_env_api_and_render():
     env = tq.QuadEnv(render_mode="rgb_array")
+    assert env.render() is None  # before the first reset
     obs, info = env.reset(seed=0)
     assert obs.shape == (44,)
+    assert env.render().shape == (400, 600, 3)  # a frame before the first step
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert isinstance(r, float) and isinstance(info["x"], float)
     frame = env.render()

@@ -10,11 +10,11 @@ def record(policy, seed=0, rough=True, steps=0, size=(600, 400), any_course=Fals
     ctl = ro.Controller(policy, seed)
     env, obs, s = ro.open_course(ctl, seed, rough, any_course, course=course, render_mode="rgb_array",
                                  render_size=tuple(size))
-    frames = [env.render()]
+    frames = [env.frame(0)]
     outcome = "stopped"
     for _ in range(steps or env.config.max_episode_steps):
         obs, r, term, trunc, info = env.step(ctl.act(obs))
-        frames.append(env.render())
+        frames.append(env.frame(0))
         if term[0] or trunc[0]:
             outcome = "fell" if info["fell"][0] else "success" if info["success"][0] else "time limit"
             break

@@ -1,4 +1,5 @@
 """A single-env ``gymnasium.Env`` over the same machinery (one robot, no autoreset)."""
+import warnings
 from typing import Optional
 
 import gymnasium as gym
@@ -57,7 +58,23 @@ class QuadEnv(gym.Env):
         return out
 
     def render(self):
+        """``rgb_array``: the frame (H, W, 3) uint8; ``human``: show it in the window, return
+        None (see :meth:`QuadVecEnv.render`).  None before the first reset, or with no render mode."""
+        if self.render_mode == "rgb_array":
+            return None if self._vec._terrain is None else self._vec.frame(0)
         return self._vec.render()
 
     def close(self):
         self._vec.close()
+
+
+def deprecation(deprecated_id: str, new_id: str) -> None:
+    warnings.warn(f"{deprecated_id} is deprecated: the same env is now {new_id} (a different course is a "
+                  f"different env name, not a version)", DeprecationWarning, stacklevel=4)
+
+
+def deprecated_env(deprecated_id: str, new_id: str, **kwargs) -> QuadEnv:
+    """The entry point of a deprecated id (:data:`taichi_quad.envs.DEPRECATED_IDS`): its new
+    id's env, with a :class:`DeprecationWarning`."""
+    deprecation(deprecated_id, new_id)
+    return QuadEnv(**kwargs)

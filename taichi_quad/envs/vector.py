@@ -160,12 +160,8 @@ class QuadVecEnv(VectorEnv):
         self.stance = self.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.01, x=cfg.start_x)
         self.blowup_count = 0
         self._renderer = Renderer(*render_size) if render_mode is not None else None
-        self._window = None
-        if render_mode == "human":  # fail now, with the hint, rather than at the first frame
-            from .viewer import Window
-
-            self._window = Window(*render_size, title=f"taichi_quad: env {self.render_env}",
-                                  fps=self.metadata["render_fps"])
+        self._render_size = tuple(render_size)
+        self._window = None  # human mode: opened at the first frame it shows (render)
         self._ready = False
         n = self.num_envs
         self._t = np.zeros(n, np.int64)
@@ -532,22 +528,56 @@ class QuadVecEnv(VectorEnv):
         for f in _TERRAIN_FIELDS:
             getattr(b, f)[ids] = getattr(batch, f)
 
+    def frame(self, i: Optional[int] = None) -> np.ndarray:
+        """The frame (H, W, 3) uint8 of env ``i`` (default ``render_env``) as the last reset or
+        step left it, whatever the render mode (the renderer is made at the first call when the
+        env was built without one)."""
+        if self._terrain is None:
+            raise RuntimeError("call reset() first: the envs have no courses to draw yet")
+        e = self.render_env if i is None else int(i)
+        if not 0 <= e < self.num_envs:
+            raise ValueError(f"i: must be in [0, {self.num_envs}), got {i}")
+        if self._renderer is None:
+            self._renderer = Renderer(*self._render_size)
+        return self._renderer.render(self._terrain[e], self.sim.model, self._q[e], self._last_lidar[e],
+                                     self.config.lidar)
+
     def render(self):
-        """``rgb_array``: the frame of env ``render_env`` (H, W, 3) uint8; ``human``: show it in
-        the window (called by every step and reset) and return None."""
+        """Gymnasium 1.x's vector contract.  ``rgb_array``: a tuple of ``num_envs`` frames
+        (H, W, 3) uint8, env 0 first (:meth:`frame` draws one env only); ``human``: show env
+        ``render_env`` in the window (called by every step and reset), return None.  The window
+        opens at the first frame it shows; without a display it draws off-screen and warns once
+        (:mod:`taichi_quad.envs.viewer`).  None before the first reset, or with no render mode."""
         if self.render_mode is None or self._terrain is None:
             return None
-        e = self.render_env
-        frame = self._renderer.render(self._terrain[e], self.sim.model, self._q[e], self._last_lidar[e], self.config.lidar)
         if self.render_mode == "rgb_array":
-            return frame
-        if self._window is not None and not self._window.closed:
-            self._window.events()
-            self._window.show(frame, [f"env {e}  step {int(self._t[e])}  x {self._q[e, 0]:.1f} m"])
+            return tuple(self.frame(e) for e in range(self.num_envs))
+        self._show(self.frame())
         return None
 
+    def _show(self, frame: np.ndarray) -> None:
+        """Human mode: ``frame`` of env ``render_env`` into the window (opened now if not yet)."""
+        if self._window is None:
+            from .viewer import Window
+
+            self._window = Window(*self._render_size, title=f"taichi_quad: env {self.render_env}",
+                                  fps=self.metadata["render_fps"], headless="offscreen")
+        if not self._window.closed:
+            e = self.render_env
+            self._window.events()
+            self._window.show(frame, [f"env {e}  step {int(self._t[e])}  x {self._q[e, 0]:.1f} m"])
+
     def close(self, **kwargs):
+        """Close the window, if one opened (safe to call again, and without a window)."""
         self._ready = False
         if self._window is not None:
             self._window.close()
             self._window = None
+
+
+def deprecated_vec_env(deprecated_id: str, new_id: str, **kwargs) -> QuadVecEnv:
+    """The vector entry point of a deprecated id: its new id's vector env, with a warning."""
+    from .single import deprecation
+
+    deprecation(deprecated_id, new_id)
+    return QuadVecEnv(**kwargs)

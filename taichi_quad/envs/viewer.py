@@ -1,12 +1,21 @@
 """A live window for ``render_mode="human"`` and ``analysis/play.py`` (pygame, as Gymnasium's
 BipedalWalker uses): frames from :class:`~taichi_quad.envs.render.Renderer` shown as they come.
 
-Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY`` and no ``SDL_VIDEODRIVER`` chosen) or
-without pygame, opening a window raises :class:`ViewerUnavailable` with a one-line hint: record a
-video with ``python analysis/video.py`` instead.  ``SDL_VIDEODRIVER=dummy`` gives a window that
-draws off-screen (for tests and screenshots).
+Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY`` and no ``SDL_VIDEODRIVER`` chosen):
+
+* ``Window(...)`` (``headless="raise"``, what ``analysis/play.py`` opens) raises
+  :class:`ViewerUnavailable` with a one-line hint: record a video with ``python
+  analysis/video.py`` instead;
+* ``Window(..., headless="offscreen")`` (what an env's ``render_mode="human"`` opens, at its first
+  frame) draws on SDL's off-screen driver, as BipedalWalker's window does on such a machine, and
+  warns once with the same hint (:class:`ViewerWarning`): tools that build an env in every
+  advertised render mode (Gymnasium's ``check_env``) then run headless.
+
+Without pygame, both raise :class:`ViewerUnavailable`.  ``SDL_VIDEODRIVER=dummy`` gives a window
+that draws off-screen without a warning (for tests and screenshots).
 """
 import os
+import warnings
 from typing import Optional
 
 import numpy as np
@@ -16,6 +25,10 @@ HINT = "use python analysis/video.py to record the policy to figures/policy.mp4 
 
 class ViewerUnavailable(RuntimeError):
     """No window can be opened here (no display, or pygame missing)."""
+
+
+class ViewerWarning(UserWarning):
+    """A human-mode window draws off-screen: there is no display to show it on."""
 
 
 def no_display_reason() -> Optional[str]:
@@ -37,15 +50,23 @@ def no_display_reason() -> Optional[str]:
 class Window:
     """A pygame window of ``width x height`` showing RGB frames (H, W, 3) uint8."""
 
-    def __init__(self, width: int, height: int, title: str = "taichi_quad", fps: Optional[float] = 25.0):
+    def __init__(self, width: int, height: int, title: str = "taichi_quad", fps: Optional[float] = 25.0,
+                 headless: str = "raise"):
+        if headless not in ("raise", "offscreen"):
+            raise ValueError(f"headless: expected 'raise' or 'offscreen', got {headless!r}")
         why = no_display_reason()
+        self.offscreen = False
         if why:
-            raise ViewerUnavailable(f"cannot open a window: {why}; {HINT}")
+            if headless == "raise" or why.startswith("pygame"):
+                raise ViewerUnavailable(f"cannot open a window: {why}; {HINT}")
+            warnings.warn(ViewerWarning(f"{why}: the window draws off-screen and shows nothing; {HINT}"),
+                          stacklevel=3)
+            self.offscreen = True
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         import pygame
 
         try:
-            pygame.display.init()
+            pygame.display.init()  # without a display, SDL 2 falls back to its off-screen driver
             pygame.font.init()
             self.screen = pygame.display.set_mode((int(width), int(height)))
         except pygame.error as exc:
@@ -83,6 +104,8 @@ class Window:
         self.pg.image.save(self.screen, str(path))
 
     def close(self) -> None:
-        if not self.closed:
-            self.closed = True
+        """Close the window (safe to call again)."""
+        if self.closed and not self.pg.display.get_init():
+            return
+        self.closed = True
         self.pg.display.quit()

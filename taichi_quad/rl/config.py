@@ -161,12 +161,12 @@ class PPOConfig:
 
     @property
     def course_name(self) -> str:
-        """The course preset: ``course`` if set, else the registered env id's (``-v1``: challenging)."""
+        """The course preset: ``course`` if set, else the registered env id's."""
         if self.course:
             return self.course
-        from ..envs import ENV_IDS
+        from ..envs import env_kwargs
 
-        return ENV_IDS.get(self.env_id, {}).get("course", "default")
+        return env_kwargs(self.env_id).get("course", "default")
 
     def env_config(self, training: bool = False):
         """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe; with

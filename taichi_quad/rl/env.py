@@ -16,18 +16,13 @@ def env_kwargs(cfg: PPOConfig, training: bool = False) -> dict:
 def make_env(cfg: PPOConfig):
     import taichi_quad as tq
 
-    if cfg.env_id in tq.envs.ENV_IDS:
+    if cfg.env_id in tq.envs.ENV_IDS or cfg.env_id in tq.envs.DEPRECATED_IDS:
         from ..envs.vector import ensure_taichi
 
         ensure_taichi(cfg.arch)  # the entry point initialises Taichi; library callers may have already
-        import warnings
-
-        with warnings.catch_warnings():
-            # Gymnasium calls every -v0 "out of date" once a -v1 exists; ours is another course, not a fix
-            warnings.filterwarnings("ignore", message=".*is out of date.*")
-            # SAME_STEP: the trainer bootstraps truncated episodes from infos["final_obs"] and wastes no step
-            return gym.make_vec(cfg.env_id, num_envs=cfg.envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
-                                **env_kwargs(cfg, training=True))
+        # SAME_STEP: the trainer bootstraps truncated episodes from infos["final_obs"] and wastes no step
+        return gym.make_vec(cfg.env_id, num_envs=cfg.envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+                            **env_kwargs(cfg, training=True))
     # SAME_STEP autoreset so that a finished env's true last observation is in final_obs
     env = gym.make_vec(cfg.env_id, num_envs=cfg.envs, vectorization_mode="sync",
                        vector_kwargs=dict(autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))
