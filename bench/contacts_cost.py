@@ -7,16 +7,11 @@ before), side by side in alternating rounds, on the default and the challenging 
 
 Writes JSON (default bench/results/contacts_cost.json) and prints a Markdown table.
 """
-import sys
-from pathlib import Path
-
 import numpy as np
 
 import taichi_quad as tq
+from taichi_quad.lab.simbench import bench_sim
 from taichi_quad.provenance import bench_parser, bench_start, write_json
-
-sys.path.append(str(Path(__file__).resolve().parent))  # bench/ is scripts, not a package
-from sim_throughput import bench_sim  # noqa: E402
 
 VARIANTS = {
     "off (before)": (dict(segment_contacts=False, body_outline=False), dict(safe_steps=False)),

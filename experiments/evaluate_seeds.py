@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, flat_rates, load_policy, run_terrains
-from taichi_quad.sweep import t_interval
+from taichi_quad.stats import t_interval
 
 
 def main(argv=None):

@@ -35,29 +35,13 @@ import time
 from pathlib import Path
 
 from .experiments import EXPERIMENTS, flags
-
-# two-sided 95 % Student t quantiles t_{0.975, df}, df = 1..30 (beyond: 1.96)
-_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-         2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+from .stats import t_interval  # noqa: F401  (part of this module's API: the intervals of its summaries)
 EVAL_KEYS = ("success_rate", "fall_rate", "mean_speed")
 TRIAL_RECORD = "trial.json"  # a trial's config, last reported result and error: what summarise reads
 CURVE = "curve.csv"  # a trial's learning curve, thinned from its metrics.jsonl
 CURVE_ROWS = 100  # at most this many iterations in curve.csv (evenly spaced, the last one always)
 CURVE_COLUMNS = ("iteration", "global_step", "wall_s", "steps_per_s", "episode_return", "episode_length",
                  "success_rate", "fall_rate", "entropy", "kl")
-
-
-def t_interval(xs):
-    """(mean, half-width of the two-sided 95 % t interval, n); half-width None for n < 2."""
-    n = len(xs)
-    if n == 0:
-        return None, None, 0
-    m = sum(xs) / n
-    if n < 2:
-        return m, None, 1
-    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
-    t = _T975[n - 2] if n - 1 <= len(_T975) else 1.96
-    return m, t * sd / math.sqrt(n), n
 
 
 # ----------------------------------------------------------------------------- the trial

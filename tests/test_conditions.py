@@ -1,16 +1,14 @@
-"""experiments/challenging/conditions.py: evaluation-only conditions parse into config changes,
+"""taichi_quad.lab.conditions (python experiments/challenging/conditions.py): evaluation-only conditions parse into config changes,
 and bad ones are clear errors before anything compiles."""
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from taichi_quad.lab import conditions as cond
+
 ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("conditions", ROOT / "experiments" / "challenging" / "conditions.py")
-cond = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(cond)
 
 
 def test_conditions_parse_and_apply():

@@ -1,6 +1,5 @@
-"""experiments/readme_tables.py: the seeded tables in README.md and docs/ are generated from the
+"""taichi_quad.lab.readme_tables (python experiments/readme_tables.py): the seeded tables in README.md and docs/ are generated from the
 sweeps' summaries, and stay in step with them."""
-import importlib.util
 import json
 import subprocess
 import sys
@@ -8,10 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from taichi_quad.lab import readme_tables as rt
+
 ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "experiments" / "readme_tables.py")
-rt = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(rt)
 
 
 def _summary(sweep, rows):

@@ -1,12 +1,7 @@
-"""bench/time_to_success.py's bookkeeping: which checkpoint counts at a time, and the goals."""
-import importlib.util
+"""taichi_quad.lab.time_to_success's bookkeeping (python experiments/time_to_success.py): which checkpoint counts at a time, and the goals."""
 import json
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("tts", ROOT / "bench" / "time_to_success.py")
-tts = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(tts)
+from taichi_quad.lab import time_to_success as tts
 
 
 def test_checkpoint_at_a_time_is_the_newest_written_by_then(tmp_path):
@@ -87,9 +82,7 @@ def test_best_at_a_time_is_the_best_known_by_then(tmp_path):
 
 
 def test_selection_replay_charges_the_evaluations_and_picks_the_best(tmp_path):
-    spec = importlib.util.spec_from_file_location("cs", ROOT / "bench" / "checkpoint_selection.py")
-    cs = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cs)
+    from taichi_quad.lab import checkpoint_selection as cs
 
     def row(s, f=0.01):
         return dict(rough_success_rate=s, flat_success_rate=s + 0.01, rough_fall_rate=f, flat_fall_rate=f)
@@ -123,13 +116,11 @@ def test_newest_unselected_takes_the_selection_time_off_the_clock(tmp_path):
 
 
 def test_compare_runs_pairs_selection_scores_by_seed_and_iteration(tmp_path):
-    """bench/compare_runs.py: B - A at the iterations both runs selected at (from the given
+    """experiments/compare_runs.py: B - A at the iterations both runs selected at (from the given
     one on), per seed, and the iteration time relative to each run's own update."""
     import pytest
 
-    spec = importlib.util.spec_from_file_location("cmp", ROOT / "bench" / "compare_runs.py")
-    cmp = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cmp)
+    from taichi_quad.lab import compare_runs as cmp
     for name, offset, collect in (("a", 0.0, 0.3), ("b", -0.1, 0.2)):
         for seed in (0, 1):
             run = tmp_path / name / f"seed{seed}"

@@ -7,10 +7,8 @@ trained, and with its LiDAR zeroed at evaluation (``conditions.py`` with those t
 200 rough + 200 flat validation courses (seed base 2**20 + 1000) per policy and condition.
 """
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conditions import main  # noqa: E402
+from taichi_quad.lab.conditions import main
 
 if __name__ == "__main__":
     argv = sys.argv[1:]

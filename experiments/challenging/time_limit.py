@@ -7,10 +7,8 @@
 200 rough + 200 flat validation courses (seed base 2**20 + 1000) per policy and limit.
 """
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conditions import main  # noqa: E402
+from taichi_quad.lab.conditions import main
 
 if __name__ == "__main__":
     main(["policies/hard_drs.pt", "policies/hard_blind.pt", "--condition", "steps=750", "--condition", "steps=1125",

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import N_LEGS
+from ..stats import wilson
 from .gait import classify_gait, gait_stats
 
 LIMIT_MARGIN = 0.05  # rad: "at a joint limit" means within this of it
@@ -209,13 +210,3 @@ def pass_rates(recs, kind: str, edges) -> dict:
         lo, hi = wilson(k, n)
         rows.append(dict(lo=float(a), hi=float(c), met=n, passed=k, rate=k / n if n else np.nan, ci=(lo, hi)))
     return rows
-
-
-def wilson(k: int, n: int, z: float = 1.96):
-    if n == 0:
-        return (np.nan, np.nan)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (float(mid - half), float(mid + half))

@@ -7,14 +7,14 @@ by 30 % or more; iterations do not. So this answers "does B learn as well per it
 and the seconds per iteration (the PPO update's, which no env setting changes, and the whole
 iteration's) say what B costs, each relative to the update of its own runs.
 
-    python bench/compare_runs.py A_WORK B_WORK [--seeds 0 1 2] [--from-iteration 100] [--out FILE]
+    python experiments/compare_runs.py A_WORK B_WORK [--seeds 0 1 2] [--from-iteration 100] [--out FILE]
 
-Each WORK is a folder of seed<S>/metrics.jsonl (bench/time_to_success.py's --work), or one arm
+Each WORK is a folder of seed<S>/metrics.jsonl (experiments/time_to_success.py's --work), or one arm
 of an earlier comparison's output, ``RESULT.json:a`` or ``RESULT.json:b``: its per-seed scores and
 timings, so that a new arm can be compared with runs that are no longer on disk (those runs'
 selection scores are reproducible: the same seed and code give the same training).
 
-    python bench/compare_runs.py bench/results/compare_substeps6_1217.json:b <scratch>/new --seeds 0 1 2 3 4 5
+    python experiments/compare_runs.py bench/results/compare_substeps6_1217.json:b <scratch>/new --seeds 0 1 2 3 4 5
 """
 import argparse
 import json
@@ -22,7 +22,7 @@ import statistics as st
 from pathlib import Path
 
 from taichi_quad.provenance import write_json
-from taichi_quad.sweep import t_interval
+from taichi_quad.stats import t_interval
 
 
 def rows(work: Path, seed: int) -> list:

@@ -5,10 +5,10 @@ weights, optimiser state and courses.
 Seed-to-seed spread in this project is large (10-25 points between seeds at equal steps), so a
 change that only acts late in training (``--desired-kl-final``, ``--std-final``) is measured most
 cheaply this way: both arms share the first part, only the second half is trained again, and
-``python bench/compare_runs.py BASE WORK --from-iteration K`` then compares the two by seed at
+``python experiments/compare_runs.py BASE WORK --from-iteration K`` then compares the two by seed at
 every selection evaluation both have.
 
-    python bench/continue_runs.py --base <runs> --seeds 0 1 2 --from-iteration 250 \\
+    python experiments/continue_runs.py --base <runs> --seeds 0 1 2 --from-iteration 250 \\
         --ppo "--std-final 0.1" --work <runs_b>
 
 For each seed it copies ``BASE/seed<S>/`` (config.json, metrics.jsonl and
@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+TRAIN = [sys.executable, "-m", "taichi_quad.rl"]  # the default training command, python rl/ppo.py
 
 
 def prepare(base: Path, work: Path, seed: int, iteration: int) -> Path:
@@ -46,7 +46,7 @@ def prepare(base: Path, work: Path, seed: int, iteration: int) -> Path:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--base", required=True, help="a folder of seed<S>/ runs (bench/time_to_success.py's --work)")
+    ap.add_argument("--base", required=True, help="a folder of seed<S>/ runs (experiments/time_to_success.py's --work)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--from-iteration", type=int, default=250)
     ap.add_argument("--ppo", default="", help="rl/ppo.py flags for the continuation, e.g. '--std-final 0.1'")
@@ -56,12 +56,12 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         ckpt = prepare(Path(args.base), work, seed, args.from_iteration)
-        cmd = [sys.executable, str(ROOT / "rl" / "ppo.py"), "--resume", str(ckpt), "--progress", "false",
+        cmd = [*TRAIN, "--resume", str(ckpt), "--progress", "false",
                *args.ppo.split()]
         print(f"[{time.strftime('%H:%M:%S')}] seed {seed}: {' '.join(cmd[1:])}", flush=True)
         t0 = time.time()
         with open(work / f"seed{seed}.log", "w") as f:
-            rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
+            rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
         if rc != 0:
             raise SystemExit(f"seed {seed}: training exited with {rc}; see {work / f'seed{seed}.log'}")
         print(f"[{time.strftime('%H:%M:%S')}] seed {seed}: trained {time.time() - t0:.0f} s", flush=True)

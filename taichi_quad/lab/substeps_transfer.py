@@ -3,10 +3,10 @@ the same validation courses with ``ModelConfig.substeps`` set to each value in t
 
 A policy that keeps its success rate and fall rate when the substeps change suggests the
 coarser step does not change the dynamics the policy relies on. It is a necessary check before
-training at fewer substeps, not a substitute for training there (bench/time_to_success.py
+training at fewer substeps, not a substitute for training there (experiments/time_to_success.py
 with ``--ppo "--env-kw model.substeps=6"``).
 
-    python bench/substeps_transfer.py [--policy policies/drs.pt] [--substeps 10 8 6] [--episodes 500]
+    python experiments/substeps_transfer.py [--policy policies/drs.pt] [--substeps 10 8 6] [--episodes 500]
 
 Validation courses (rough from seed 2**20 + 1000, flat from 2**20 + 1001), deterministic
 policy. Writes bench/results/substeps_transfer.json and .md.
@@ -27,7 +27,7 @@ def with_substeps(cfg, substeps: int):
 
 
 def markdown(res) -> str:
-    lines = [f"`python bench/substeps_transfer.py --policy {res['policy']} --episodes {res['episodes']}`; "
+    lines = [f"`python experiments/substeps_transfer.py --policy {res['policy']} --episodes {res['episodes']}`; "
              f"{res['machine']}, commit {res['commit']}, {res['arch']}; {res['episodes']} + {res['episodes']} "
              f"validation courses", "",
              "| substeps per 10 ms tick (dt) | rough success / falls | flat success / falls | rough speed, m/s |",

@@ -1,6 +1,6 @@
 """Would choosing a run's checkpoint on courses of its own steady the policy a user gets?
 
-For each seed of a bench/time_to_success.py run folder: every ``--every``-th checkpoint is
+For each seed of a experiments/time_to_success.py run folder: every ``--every``-th checkpoint is
 evaluated (deterministic policy) on ``--select-episodes`` rough + as many flat **selection**
 courses (seeds 2**21 and 2**21 + 1: disjoint from training, from the validation courses the goals
 are measured on, 2**20 + 1000, and from the test courses, 2**20). At each ``--at`` time the
@@ -8,7 +8,7 @@ checkpoint with the best selection score among those written by then (the worse 
 flat success; a tie goes to the newer) is evaluated on 500 + 500 validation courses, against the
 speed issue's goals, as time_to_success.py evaluates the newest checkpoint.
 
-    python bench/checkpoint_selection.py --work runs/time_to_success --seeds 0 1 2
+    python experiments/checkpoint_selection.py --work runs/time_to_success --seeds 0 1 2
 
 This is offline: the training runs did not spend time on the selection evaluations. The output
 says what one selection evaluation cost here (``select_s``), so that its share of a training
@@ -20,7 +20,7 @@ at each time, the newest of those checkpoints against the best on the selection 
 each selection evaluation charged ``--overhead-s`` seconds of the training's wall clock (a run
 that selects while it trains reaches each checkpoint that much later per evaluation before it):
 
-    python bench/checkpoint_selection.py --replay bench/results/checkpoint_selection_h128.json --overhead-s 5.2
+    python experiments/checkpoint_selection.py --replay bench/results/checkpoint_selection_h128.json --overhead-s 5.2
 """
 import argparse
 import json
@@ -28,10 +28,9 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import time_to_success as tts  # noqa: E402
+from taichi_quad.lab import time_to_success as tts
 
-from taichi_quad.rl.selection import SELECTION_SEED_BASE as SELECTION, score  # noqa: E402  (what training uses)
+from taichi_quad.rl.selection import SELECTION_SEED_BASE as SELECTION, score  # what training uses
 
 
 def pick(evaluated, seconds: float):
@@ -79,7 +78,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--replay", default="", help="a --validate-all output JSON: compare rules on it, evaluate nothing")
     ap.add_argument("--overhead-s", type=float, default=0.0, help="with --replay: seconds per selection evaluation")
-    ap.add_argument("--work", help="a bench/time_to_success.py --work folder (seed<S>/ runs)")
+    ap.add_argument("--work", help="a experiments/time_to_success.py --work folder (seed<S>/ runs)")
     ap.add_argument("--seeds", type=int, nargs="+")
     ap.add_argument("--every", type=int, default=2, help="evaluate every k-th checkpoint for the selection")
     ap.add_argument("--select-episodes", type=int, default=128, help="selection courses per terrain")

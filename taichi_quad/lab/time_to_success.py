@@ -1,7 +1,7 @@
 """Time to a good policy: wall clock from the start of the default training command to a
 checkpoint that crosses the validation courses, per training seed.
 
-    python bench/time_to_success.py --seeds 0 1 2            # ~10 min per seed on the 2-core dev box
+    python experiments/time_to_success.py --seeds 0 1 2            # ~10 min per seed on the 2-core dev box
 
 For each seed it runs ``python rl/ppo.py --envs 512 --seed S`` (plus ``--ppo`` flags) as a new user
 would and stops it with Ctrl-C (SIGINT; the trainer saves and exits) once ``--minutes`` of wall
@@ -32,19 +32,20 @@ from pathlib import Path
 
 from taichi_quad.rl.evaluate import VALIDATION_SEED_BASE as VALIDATION
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path.cwd()  # relative paths (--out, --work, logged checkpoints) are the working directory's
+TRAIN = [sys.executable, "-m", "taichi_quad.rl"]  # the default training command, python rl/ppo.py
 GOALS = {2.5: (0.90, 0.07), 5.0: (0.95, 0.03)}  # minutes: (min success, max falls), both terrains
 
 
 def train(seed: int, minutes: float, out_dir: Path, ppo_flags, log) -> Path:
     """Run the default training command for ``minutes`` of wall clock, then SIGINT it."""
     run = out_dir / f"seed{seed}"
-    cmd = [sys.executable, str(ROOT / "rl" / "ppo.py"), "--envs", "512", "--seed", str(seed), "--out-dir",
+    cmd = [*TRAIN, "--envs", "512", "--seed", str(seed), "--out-dir",
            str(out_dir), "--run-name", f"seed{seed}", "--progress", "false", *ppo_flags]
     log(f"seed {seed}: {' '.join(cmd[1:])} (stopped after {minutes:g} min)")
     t0 = time.time()
     with open(out_dir / f"seed{seed}.log", "w") as f:
-        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
         try:
             while p.poll() is None and time.time() - t0 < 60 * minutes:
                 time.sleep(0.5)
@@ -168,7 +169,7 @@ def summarise(per_seed: dict, at_minutes) -> dict:
 
 
 def markdown(res: dict) -> str:
-    lines = [f"Time to success, `python bench/time_to_success.py {res['argv']}`; machine {res['machine']}, commit "
+    lines = [f"Time to success, `python experiments/time_to_success.py {res['argv']}`; machine {res['machine']}, commit "
              f"{res['commit']}; {res['episodes']} + {res['episodes']} validation courses per threshold"
              f"{'; actions sampled from the policy, not its mean' if res.get('actions') == 'sample' else ''}.", "",
              *([f"Trained at commit(s) {', '.join(sorted(trained))}; evaluated at {res['commit']}.", ""]

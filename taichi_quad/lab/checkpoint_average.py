@@ -1,9 +1,9 @@
 """Would averaging a run's last checkpoints steady its deterministic policy? For each seed of a
-bench/time_to_success.py run folder and each ``--at`` time: the uniform average of the weights
+experiments/time_to_success.py run folder and each ``--at`` time: the uniform average of the weights
 of the last ``--last`` checkpoints written by then (the newest one's observation normaliser),
 evaluated like that bench's thresholds (500 rough + 500 flat validation courses).
 
-    python bench/checkpoint_average.py --work runs/time_to_success --seeds 0 1 2 --last 4
+    python experiments/checkpoint_average.py --work runs/time_to_success --seeds 0 1 2 --last 4
 
 Compare with the single newest checkpoint in that run's bench/results/time_to_success*.json.
 (In training, ``--policy-avg`` keeps an exponential moving average instead.)
@@ -15,13 +15,12 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import time_to_success as tts  # noqa: E402
+from taichi_quad.lab import time_to_success as tts
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--work", required=True, help="a bench/time_to_success.py --work folder (seed<S>/ runs)")
+    ap.add_argument("--work", required=True, help="a experiments/time_to_success.py --work folder (seed<S>/ runs)")
     ap.add_argument("--seeds", type=int, nargs="+", required=True)
     ap.add_argument("--last", type=int, default=4, help="how many checkpoints to average")
     ap.add_argument("--at", type=float, nargs="+", default=[2.5, 5.0], help="minutes")

@@ -3,11 +3,11 @@ each run's ``iter_<K>.pt`` on 500 rough + 500 flat validation courses (seed base
 never the test courses), deterministic policy, the worse terrain's success per seed, and each
 set's difference from the first, paired by seed (mean +- 95 % t).
 
-    python bench/validate_iteration.py A_WORK B_WORK [--seeds 0 1 2 3 4 5] [--iteration 300] \
+    python experiments/validate_iteration.py A_WORK B_WORK [--seeds 0 1 2 3 4 5] [--iteration 300] \
         [--env-kw TEXT] [--out FILE]
 
 Each WORK is a folder of seed<S>/checkpoints/ (``rl/ppo.py --out-dir WORK --run-name seed<S>``,
-or bench/time_to_success.py's --work). bench/compare_runs.py compares the selection scores the
+or experiments/time_to_success.py's --work). experiments/compare_runs.py compares the selection scores the
 runs logged (128 + 128 courses, every 50 iterations); this costs an evaluation per run but its
 500 + 500 courses halve the course sample's noise.
 
@@ -17,16 +17,14 @@ evaluated at the default 10 substeps. Runs trained with ``--train-env-kw`` need 
 they are evaluated in their ``env_kw``'s env anyway.
 """
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import time_to_success as tts  # noqa: E402
+from taichi_quad.lab import time_to_success as tts
 
-from taichi_quad.provenance import bench_parser, bench_start, write_json  # noqa: E402
-from taichi_quad.sweep import t_interval  # noqa: E402
+from taichi_quad.provenance import bench_parser, bench_start, write_json
+from taichi_quad.stats import t_interval
 
 
 def main(argv=None):

@@ -1,0 +1,139 @@
+"""Write the seeded result tables in README.md and docs/ from the sweeps' ``summary.json`` files.
+
+A table is a block in a Markdown file between two markers, the first naming the sweeps (folders
+under ``experiments/sweeps/``) and, optionally, the rows to show, in order, and ``paper="yes"``
+for two more columns with the paper's Table 1 figures of each row (from
+``taichi_quad.experiments``)::
+
+    <!-- sweep-table sweeps="hard_8M hard_8M_rows" rows="hard_drs hard_blind_drs" -->
+    ...generated; do not edit...
+    <!-- /sweep-table -->
+
+    python experiments/readme_tables.py            # rewrite every block in README.md and docs/*.md
+    python experiments/readme_tables.py --check    # exit 1 if a block is out of date (the tests run this)
+
+Each row: mean over the trial seeds ± the half-width of the 95 % Student t interval (as the
+sweep computed it), per-seed success rates, and the provenance (commit, machine) of its sweep.
+"""
+import argparse
+import json
+import re
+import shlex
+import sys
+from pathlib import Path
+
+from taichi_quad.experiments import EXPERIMENTS
+from taichi_quad.sweep import pct as _pct, status_note
+
+SWEEPS = Path("experiments") / "sweeps"  # below the repository's root (--root; default: the working directory)
+BLOCK = re.compile(r"(<!-- sweep-table (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /sweep-table -->)", re.S)
+
+
+def _args(text: str) -> dict:
+    out = {}
+    for tok in shlex.split(text):
+        if "=" not in tok:
+            raise ValueError(f"sweep-table marker: expected key=\"value\", got {tok!r}")
+        k, v = tok.split("=", 1)
+        if k not in ("sweeps", "rows", "paper"):
+            raise ValueError(f"sweep-table marker: unknown key {k!r} (known: sweeps, rows, paper)")
+        if k == "paper":
+            if v not in ("yes", "no"):
+                raise ValueError(f'sweep-table marker: paper="yes" or paper="no", got {v!r}')
+            out[k] = v == "yes"
+            continue
+        out[k] = v.split()
+    if not out.get("sweeps"):
+        raise ValueError("sweep-table marker: sweeps=\"...\" is required")
+    return out
+
+
+def load(sweeps, root=SWEEPS) -> dict:
+    """{row name: (row dict, its sweep's summary)} over ``sweeps``, in order; a later sweep's row
+    of the same name replaces an earlier one."""
+    rows = {}
+    for s in sweeps:
+        p = Path(root) / s / "summary.json"
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no summary for sweep {s!r} (run experiments/sweep.py --name {s})")
+        summary = json.loads(p.read_text())
+        for name, r in summary["rows"].items():
+            rows[name] = (r, summary)
+    return rows
+
+
+def _paper(name: str, i: int) -> str:
+    """The paper's Table 1 "success / fall" of row ``name`` (i = 2 rough, 3 flat), or "-"."""
+    fig = EXPERIMENTS[name][i] if name in EXPERIMENTS else None
+    return "-" if fig is None else f"{fig[0]} / {fig[1]}"
+
+
+def render(sweeps, names=None, root=SWEEPS, paper=False) -> str:
+    """The Markdown table of rows ``names`` (default: all) of ``sweeps``; with ``paper``, the
+    paper's rough and flat success / fall beside each row."""
+    rows = load(sweeps, root)
+    names = list(rows) if not names else list(names)
+    missing = [n for n in names if n not in rows]
+    if missing:
+        raise KeyError(f"rows {missing} are in none of the sweeps {list(sweeps)}")
+    head = ("| experiment | seeds | rough success % | rough falls % | flat success % | flat falls % | "
+            + ("paper rough success / falls % | paper flat success / falls % | " if paper else "")
+            + "speed m/s | training per trial | per seed, rough / flat success % |")
+    rule = "|---|---:|---:|---:|---:|---:|" + ("---:|---:|" if paper else "") + "---:|---:|---|"
+    lines = [head, rule]
+    used = []
+    for n in names:
+        r, s = rows[n]
+        if s["sweep"] not in [u["sweep"] for u in used]:
+            used.append(s)
+        sp = r["rough_mean_speed"]
+        speed = "-" if sp["mean"] is None else f"{sp['mean']:.2f}"
+        per = ", ".join(f"{100 * t['eval_rough_success_rate']:.1f} / {100 * t['eval_flat_success_rate']:.1f}"
+                        for t in sorted(r["trials"], key=lambda t: t["seed"]))
+        gs, wall = r["global_step"]["mean"], r["train_wall_s"]["mean"]
+        train = "-" if gs is None else f"{gs / 1e6:.1f} M steps, {wall / 60:.1f} min"
+        lines.append(f"| {r['label']} (`{n}`) | {len(r['seeds'])}{status_note(r)} | {_pct(r['rough_success_rate'])} | "
+                     f"{_pct(r['rough_fall_rate'])} | {_pct(r['flat_success_rate'])} | {_pct(r['flat_fall_rate'])} | "
+                     + (f"{_paper(n, 2)} | {_paper(n, 3)} | " if paper else "") + f"{speed} | {train} | {per} |")
+    src = "; ".join(f"`{s['sweep']}` (commit {s['commit']}, {s['machine']}, {s['date'][:10]}"
+                    f"{'' if s.get('complete', True) else ', PARTIAL: trials unfinished'})" for s in used)
+    lines += ["", f"Mean ± half-width of the 95 % interval ({used[0]['interval']}); each seed evaluated on "
+                  f"its sweep's test courses. Sweeps: {src}. Generated by `python experiments/readme_tables.py`."]
+    return "\n".join(lines) + "\n"
+
+
+def update_text(text: str, root=SWEEPS) -> str:
+    def sub(m):
+        a = _args(m.group("args"))
+        return m.group(1) + render(a["sweeps"], a.get("rows"), root, a.get("paper", False)) + m.group(4)
+
+    return BLOCK.sub(sub, text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("files", nargs="*", help="Markdown files (default: README.md and docs/*.md)")
+    ap.add_argument("--check", action="store_true", help="change nothing; exit 1 if a block is out of date")
+    ap.add_argument("--root", default=".", help="the repository: README.md, docs/ and experiments/sweeps/ below it")
+    args = ap.parse_args(argv)
+    root = Path(args.root)
+    files = [Path(f) for f in args.files] or [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    stale = []
+    for f in files:
+        text = f.read_text()
+        try:
+            new = update_text(text, root / SWEEPS)
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            print(f"{f}: {e}", file=sys.stderr)
+            return 2
+        if new != text:
+            stale.append(f)
+            if not args.check:
+                f.write_text(new)
+    for f in stale:
+        print(f"{'out of date' if args.check else 'rewrote'}: {f}")
+    return 1 if (args.check and stale) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
