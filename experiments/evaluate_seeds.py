@@ -1,6 +1,8 @@
 """Evaluate several training seeds' checkpoints on one course: per checkpoint the success and
-fall rates on ``--episodes`` rough + ``--episodes`` flat courses, then the mean and the 95 % t
-interval over the checkpoints (the seeds), as the sweep's summary does.
+fall rates on ``--episodes`` rough + ``--episodes`` flat courses, each with its 95 % Wilson
+interval over those courses, then the mean and the 95 % t interval over the checkpoints (the
+seeds), as the sweep's summary does.  The output JSON carries its provenance (commit, machine,
+date, command).
 
     python experiments/evaluate_seeds.py A.pt B.pt C.pt --course challenging --episodes 500 \\
         --out experiments/challenging/easy_drs_on_hard.json
@@ -9,11 +11,13 @@ Test courses (seed base 2**20) by default; ``--seed-base 1049576`` (2**20 + 1000
 validation courses on which to choose checkpoints.
 """
 import argparse
-import json
 from pathlib import Path
 
+import sys
+
+from taichi_quad.provenance import write_json
 from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, flat_rates, load_policy, run_terrains
-from taichi_quad.stats import t_interval
+from taichi_quad.stats import t_interval, wilson
 
 
 def main(argv=None):
@@ -41,6 +45,10 @@ def main(argv=None):
         res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course,
                            envs=envs.setdefault(key, {}))
         row.update(flat_rates(res, ("success_rate", "fall_rate", "mean_speed", "failures")))
+        for terrain in ("rough", "flat"):
+            n = int(res[terrain]["episodes"])
+            for k in ("success_rate", "fall_rate"):
+                row[f"{terrain}_{k}_wilson95"] = wilson(round(row[f"{terrain}_{k}"] * n), n)
         per.append(row)
         print(f"{c}: rough {100 * row['rough_success_rate']:.1f} % (falls {100 * row['rough_fall_rate']:.1f} %), "
               f"flat {100 * row['flat_success_rate']:.1f} % (falls {100 * row['flat_fall_rate']:.1f} %)", flush=True)
@@ -49,12 +57,13 @@ def main(argv=None):
         m, h, n = t_interval([r[key] for r in per])
         agg[key] = dict(mean=m, ci95_half=h, n=n)
     out = dict(label=args.label, course=args.course or "each checkpoint's own", episodes=args.episodes,
-               seed_base=args.seed_base, checkpoints=per, summary=agg)
+               seed_base=args.seed_base, checkpoints=per, summary=agg,
+               command=" ".join(["python", "experiments/evaluate_seeds.py", *(sys.argv[1:] if argv is None else argv)]))
     print("; ".join(f"{k} {100 * v['mean']:.1f}" + (f" +- {100 * v['ci95_half']:.1f}" if v["ci95_half"] is not None else "")
                     + " %" for k, v in agg.items()))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(out, indent=1))
+        write_json(args.out, out)  # with its commit, machine and date
         print(f"wrote {args.out}")
 
 
