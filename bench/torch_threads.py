@@ -22,7 +22,7 @@ from taichi_quad.provenance import bench_parser, bench_start, cpu_times, steal_f
 
 
 def trainer_rounds(envs, combos, rounds, iterations, warmup, seed):
-    from taichi_quad.rl.config import parse_config
+    from taichi_quad.rl.cli import parse_config
     from taichi_quad.rl.runner import Trainer
 
     cfg = parse_config(["--envs", str(envs), "--seed", str(seed), "--progress", "false", "--select-every", "0"])

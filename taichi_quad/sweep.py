@@ -118,7 +118,7 @@ def trial(config: dict) -> None:
 
 
 def _train_and_evaluate(config, argv, run_dir, trial_dir, attempts):
-    from taichi_quad.rl.config import parse_config
+    from taichi_quad.rl.cli import parse_config
     from taichi_quad.rl.evaluate import run_terrains
     from taichi_quad.rl.runner import Trainer
 

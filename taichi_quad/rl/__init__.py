@@ -18,7 +18,8 @@ The trainer depends on the env only through the Gymnasium vector API, plus
 """
 from .algorithm import PPO, adapt_kl_coeff, adapt_lr, gaussian_kl, value_loss
 from .checkpoint import export_policy, find_resumable, load_checkpoint, save_checkpoint
-from .config import PPOConfig, PRESETS, parse_config
+from .cli import parse_config
+from .config import PPOConfig, PRESETS
 from .networks import ActorCritic, RunningNorm
 from .runner import Trainer, main, reconcile_metrics
 from .storage import gae

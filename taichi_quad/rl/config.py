@@ -1,7 +1,6 @@
-"""The trainer's configuration: :class:`PPOConfig`, its presets and the command line.
-
-Every field of :class:`PPOConfig` is a flag of ``python rl/ppo.py`` (``--total-steps``,
-``--lr``, ...; ``--help`` lists them).
+"""The trainer's configuration: :class:`PPOConfig` (its fields in three groups, :data:`GROUPS`)
+and its presets.  The command line is :mod:`taichi_quad.rl.cli`: every field is a flag of
+``python rl/ppo.py`` (``--total-steps``, ``--lr``, ...), with its docstring as the help.
 
 Presets:
 
@@ -19,101 +18,152 @@ Presets:
   taichi_quad envs the checkpoint is chosen on selection courses every 50 iterations
   (``select_every``, ``checkpoints/best.pt``; :mod:`~taichi_quad.rl.selection`).
 """
-import argparse
+import ast
+import inspect
 import math
 from dataclasses import dataclass, fields
 from typing import Tuple
 
 TAICHI_QUAD_ENV_PREFIX = "TaichiQuad"
+# the sections of --help, in order: each field of PPOConfig is in exactly one
+GROUPS = {
+    "run": ("preset", "env_id", "envs", "total_steps", "seed", "arch", "torch_threads", "collect_threads", "run_name",
+            "out_dir", "checkpoint_every", "resume", "progress", "select_every", "select_episodes"),
+    "env": ("reward", "target", "blind", "reward_kw", "env_kw", "gains", "course", "curriculum", "train_course_kw",
+            "train_env_kw"),
+    "algorithm": ("rollout_steps", "train_batch", "gamma", "lam", "hidden", "activation", "state_dependent_std",
+                  "init_log_std", "lr", "lr_schedule", "desired_kl", "desired_kl_final", "std_final", "anneal_from",
+                  "epochs", "minibatches", "minibatch_size", "clip", "vf_coef", "ent_coef", "kl_coeff", "kl_target",
+                  "bound_coef", "bound_soft", "vf_clip", "max_grad_norm", "grad_clip", "norm_adv", "obs_norm",
+                  "obs_clip", "reward_norm", "policy_avg"),
+}
+GROUP_TITLES = {"run": "run: what to train, where, and the files it writes",
+                "env": "env: the taichi_quad env it trains and is evaluated in (taichi_quad ids only)",
+                "algorithm": "algorithm: PPO, its networks and its optimiser"}
 
 
 @dataclass
 class PPOConfig:
+    """Every option of the trainer; each field is a flag of ``python rl/ppo.py`` (``--total-steps``),
+    its docstring the flag's help, its group (:data:`GROUPS`) the section of ``--help`` it is in."""
+
+    # ---- run: what to train, where, and the files it writes
     preset: str = "parallel"
+    """the preset whose values the other options start from: 'parallel' (the default command) or 'paper' (RLlib's)"""
     env_id: str = "TaichiQuad-v0"
+    """a taichi_quad Gymnasium id (one per course preset, e.g. TaichiQuadChallenging-v0) or any gymnasium.make_vec id"""
     envs: int = 512
-    reward: str = "drs"  # taichi_quad envs only: a reward preset (taichi_quad.envs.rewards.PRESETS)
-    target: str = "vx"  # taichi_quad envs only
-    blind: bool = False  # taichi_quad envs only: LiDAR zeroed
-    reward_kw: str = ""  # taichi_quad only: RewardConfig overrides, "key=value,key=value" (e.g. "acc_scale=1")
-    env_kw: str = ""  # taichi_quad only: EnvConfig overrides, e.g. "max_episode_steps=1000,course.gap_depth=6"
-    gains: str = "default"  # taichi_quad only: "default" (Kp 400, Kd 8/4) or "paper" (Kp 100, Kd 2/1)
-    course: str = ""  # taichi_quad only: course preset ("default", "challenging"); "" = the env id's
-    curriculum: bool = False  # taichi_quad only: terrain curriculum (per-env difficulty levels)
-    # taichi_quad only: CourseConfig overrides for the *training* env alone, "key=value,..."
-    # (e.g. "n_obstacles=7": denser obstacles to learn from); the selection courses and every
-    # evaluation keep the course that course / env_kw describe, as the curriculum does
-    train_course_kw: str = ""
-    # taichi_quad only: env_kw overrides for the *training* env alone, applied on top of env_kw
-    # (e.g. "model.substeps=6": a coarser, faster simulator to learn in); the selection and every
-    # evaluation keep the env that env_kw describes
-    train_env_kw: str = ""
-    total_steps: int = 6_144_000  # 500 iterations of 512 x 24, ~5 min on the 2-core dev box (docs/throughput.md)
+    """parallel envs"""
+    total_steps: int = 6_144_000
+    """env steps to train (the default: 500 iterations of 512 x 24, about 5 min on a 2-core CPU)"""
     seed: int = 0
+    """the training seed (policy, courses, exploration)"""
     arch: str = "cpu"
-    # torch threads for the update (0: min(2, CPUs)) and while collecting and evaluating: the
-    # policy's forward passes between Taichi kernels run faster on one thread, as libgomp's
-    # spinning workers and Taichi's compete for the cores (docs/throughput.md, "Torch threads")
+    """Taichi's backend: 'cpu' or 'gpu'"""
     torch_threads: int = 0
+    """torch threads for the update (0: min(2, CPUs))"""
     collect_threads: int = 1
-    # rollout
-    rollout_steps: int = 24  # steps per env per iteration
-    train_batch: int = 0  # if > 0: rollout_steps = ceil(train_batch / envs) (RLlib semantics)
-    gamma: float = 0.99
-    lam: float = 0.95
-    # model
-    hidden: Tuple[int, ...] = (128, 128)  # [256, 256] until the speed issue: 1.9x the update time, no better
-    activation: str = "tanh"  # hidden layers of both networks: "tanh" (RLlib, the paper) or "elu" (rsl_rl)
-    state_dependent_std: bool = False
-    init_log_std: float = -1.0  # initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)
-    # optimisation
-    lr: float = 1e-3
-    lr_schedule: str = "adaptive"  # "fixed" or "adaptive" (rsl_rl: toward desired_kl per minibatch)
-    desired_kl: float = 0.01
-    # late-training schedules (0: off). From ``anneal_from`` (a fraction of total_steps) to the
-    # end, the adaptive lr's KL target moves linearly to ``desired_kl_final``, and the free
-    # log-std is capped at a bound that moves (linearly in log std) from the initial std to ``std_final``
-    desired_kl_final: float = 0.0
-    std_final: float = 0.0
-    anneal_from: float = 0.5
-    epochs: int = 3  # 5 until the speed issue: the same learning per iteration, an update 0.70x as long (docs/throughput.md)
-    minibatches: int = 4  # used when minibatch_size == 0
-    minibatch_size: int = 0
-    clip: float = 0.2
-    vf_coef: float = 1.0
-    ent_coef: float = 0.001
-    kl_coeff: float = 0.0  # KL penalty coefficient (RLlib); 0 = off
-    kl_target: float = 0.01
-    # > 0: rl_games' bounds loss, bound_coef * sum over action dims of the squared excess of the
-    # Gaussian's mean beyond +-bound_soft (the env clips actions to [-1, 1]; a mean far beyond
-    # has no exploration and no gradient from the surrogate). 0: off
-    bound_coef: float = 0.0
-    bound_soft: float = 1.1
-    vf_clip: float = 0.0  # > 0: clamp the squared value error at this (RLlib vf_clip_param)
-    max_grad_norm: float = 1.0
-    # "global": one norm over all parameters (rsl_rl); "per_network": the policy's (with its
-    # log-std) and the value network's gradients are clipped each to max_grad_norm on its own
-    grad_clip: str = "global"
-    norm_adv: bool = True
-    obs_norm: bool = True
-    obs_clip: float = 10.0
-    # scale the rewards PPO learns from by a running std of the discounted return (Gymnasium's
-    # NormalizeReward; logged rewards stay raw)
-    reward_norm: bool = False
-    # > 0: also keep an exponential moving average of the networks' weights, decay per
-    # iteration (Polyak averaging); checkpoints store it as ``model_avg`` and evaluation and
-    # export use it (docs/training.md). 0: off, the last weights are the policy
-    policy_avg: float = 0.0
-    # > 0: every this many iterations, evaluate the deterministic policy on select_episodes rough +
-    # flat selection courses and keep the best as checkpoints/best.pt (taichi_quad envs; rl/selection.py)
-    select_every: int = 0
-    select_episodes: int = 128
-    # io
+    """torch threads while collecting and evaluating: the policy's passes between Taichi kernels run faster on one (docs/throughput.md, 'Torch threads')"""
     run_name: str = ""
+    """the run folder's name under --out-dir ("": the env id, the preset and a timestamp)"""
     out_dir: str = "runs"
+    """where run folders go"""
     checkpoint_every: int = 25
-    resume: str = ""  # a checkpoint file, or a run folder: its newest complete checkpoint
+    """iterations between checkpoints (one is also written at the end and on Ctrl-C)"""
+    resume: str = ""
+    """a checkpoint file, or a run folder (its newest complete checkpoint), to continue exactly; options not given are the checkpoint's"""
     progress: bool = True
+    """show a progress bar"""
+    select_every: int = 0
+    """> 0: every this many iterations, evaluate the deterministic policy on selection courses and keep the best as checkpoints/best.pt (taichi_quad envs)"""
+    select_episodes: int = 128
+    """rough and flat selection courses per selection"""
+    # ---- env: the taichi_quad env the policy trains and is evaluated in (taichi_quad ids only)
+    reward: str = "drs"
+    """a reward preset of taichi_quad.envs.rewards.PRESETS (drs, drs-v6, static, baseline, ...)"""
+    target: str = "vx"
+    """the velocity target the reward tracks: 'vx' or 'vxvy'"""
+    blind: bool = False
+    """zero the LiDAR in the observation (training and evaluation)"""
+    reward_kw: str = ""
+    """RewardConfig overrides, 'key=value,...' (e.g. 'acc_scale=1,v_target=6')"""
+    env_kw: str = ""
+    """EnvConfig overrides, 'key=value,...' (e.g. 'max_episode_steps=1000,course.gap_depth=6,model.substeps=6')"""
+    gains: str = "default"
+    """PD gains: 'default' (Kp 400, Kd 8/4) or 'paper' (Kp 100, Kd 2/1)"""
+    course: str = ""
+    """a course preset of taichi_quad.courses.COURSES ('default', 'challenging'); '' = the env id's"""
+    curriculum: bool = False
+    """the terrain curriculum: per-env difficulty levels, promoted on success and demoted on failure"""
+    train_course_kw: str = ""
+    """CourseConfig overrides for the training env alone, 'key=value,...'; selection and evaluation keep the course above"""
+    train_env_kw: str = ""
+    """env_kw overrides for the training env alone, on top of env_kw (e.g. 'model.substeps=6'); selection and evaluation keep env_kw's env"""
+    # ---- algorithm: PPO, its networks and its optimiser
+    rollout_steps: int = 24
+    """steps per env per iteration"""
+    train_batch: int = 0
+    """> 0: rollout_steps = ceil(train_batch / envs) (RLlib's semantics)"""
+    gamma: float = 0.99
+    """discount"""
+    lam: float = 0.95
+    """GAE lambda"""
+    hidden: Tuple[int, ...] = (128, 128)
+    """hidden layer sizes of both networks ([256, 256]: 1.9x the update time, no better; docs/decisions.md)"""
+    activation: str = "tanh"
+    """hidden layers of both networks: 'tanh' (RLlib, the paper) or 'elu' (rsl_rl; measured, not kept)"""
+    state_dependent_std: bool = False
+    """the policy outputs its log std (RLlib) instead of a free parameter"""
+    init_log_std: float = -1.0
+    """initial log std of the Gaussian (std 0.37 of the [-1, 1] action range)"""
+    lr: float = 1e-3
+    """learning rate (Adam)"""
+    lr_schedule: str = "adaptive"
+    """'fixed', or 'adaptive' (rsl_rl: adapted after every minibatch toward desired_kl)"""
+    desired_kl: float = 0.01
+    """the adaptive learning rate's KL target"""
+    desired_kl_final: float = 0.0
+    """> 0: from anneal_from on, the KL target moves linearly to this (measured, not kept)"""
+    std_final: float = 0.0
+    """> 0: from anneal_from on, the free log std is capped at a bound moving to log(std_final) (measured, not kept)"""
+    anneal_from: float = 0.5
+    """where the late anneals start, as a fraction of total_steps"""
+    epochs: int = 3
+    """epochs per update (5: the same learning per iteration in an update 1.4x as long; docs/decisions.md)"""
+    minibatches: int = 4
+    """minibatches per epoch (used when minibatch_size is 0)"""
+    minibatch_size: int = 0
+    """> 0: samples per minibatch instead of a minibatch count"""
+    clip: float = 0.2
+    """PPO's ratio clip"""
+    vf_coef: float = 1.0
+    """the value loss's coefficient"""
+    ent_coef: float = 0.001
+    """the entropy bonus's coefficient"""
+    kl_coeff: float = 0.0
+    """> 0: RLlib's KL penalty coefficient (adapted toward kl_target); 0: off"""
+    kl_target: float = 0.01
+    """the KL penalty's target"""
+    bound_coef: float = 0.0
+    """> 0: rl_games' bounds loss on the Gaussian's mean beyond +-bound_soft (measured, not kept)"""
+    bound_soft: float = 1.1
+    """where the bounds loss starts"""
+    vf_clip: float = 0.0
+    """> 0: clamp the squared value error at this (RLlib's vf_clip_param)"""
+    max_grad_norm: float = 1.0
+    """clip the gradient norm at this (0: off)"""
+    grad_clip: str = "global"
+    """'global': one norm over all parameters (rsl_rl); 'per_network': the policy's and the value network's each on its own (measured, not kept)"""
+    norm_adv: bool = True
+    """normalise advantages per minibatch"""
+    obs_norm: bool = True
+    """normalise observations by a running mean and std"""
+    obs_clip: float = 10.0
+    """clip normalised observations at +-this"""
+    reward_norm: bool = False
+    """scale the rewards PPO learns from by a running std of the discounted return (logged rewards stay raw; measured, not kept)"""
+    policy_avg: float = 0.0
+    """> 0: also keep a moving average of the weights with this decay per iteration, which evaluation and export use (measured, not kept)"""
 
     @property
     def is_taichi_quad(self) -> bool:
@@ -209,7 +259,7 @@ PRESETS = {
     # train_env_kw: train in 6 substeps of 1.67 ms (about 1.6x faster physics), select and
     # evaluate in the default 10 of 1 ms (docs/throughput.md, "Time to a good policy")
     # reward: the paper's DRS with a 6 m/s target instead of 4 ("drs"), which learns to cross the
-    # courses sooner (docs/throughput.md, "The reward")
+    # courses sooner (docs/decisions.md)
     "parallel": dict(select_every=50, train_env_kw="model.substeps=6", reward="drs-v6"),
     "paper": dict(
         train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
@@ -232,39 +282,14 @@ def preset_config(preset: str = "parallel", **overrides) -> PPOConfig:
     return PPOConfig(**kw)
 
 
-def parse_config(argv=None, description: str = "") -> PPOConfig:
-    """CLI -> PPOConfig: the preset's values first, then any flag given explicitly.  With
-    ``--resume``: the checkpoint's config first (but for ``progress`` and ``arch``), then the flags."""
-    p = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in fields(PPOConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in (bool, "bool"):
-            p.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes", "on"), default=None,
-                           metavar="BOOL")
-        elif f.name == "hidden":
-            p.add_argument(flag, type=int, nargs="+", default=None)
-        else:
-            typ = {"int": int, "float": float, "str": str}.get(f.type if isinstance(f.type, str) else f.type.__name__, str)
-            p.add_argument(flag, type=typ, default=None)
-    args = vars(p.parse_args(argv))
-    preset = args.get("preset") or PPOConfig.preset
-    if preset not in PRESETS:
-        p.error(f"--preset: expected one of {sorted(PRESETS)}")
-    kw = {k: (tuple(v) if k == "hidden" else v) for k, v in args.items() if v is not None and k != "preset"}
-    if kw.get("resume"):
-        # a resume trains on with the checkpoint's config: every option not given on the command
-        # line is the checkpoint's (not today's default), so an older run resumes as it was made
-        from .checkpoint import find_resumable, load_checkpoint
-
-        stored = load_checkpoint(find_resumable(kw["resume"]))["config"]
-        base = {k: v for k, v in stored.items() if k not in ("resume", "progress", "arch")}
-        if args.get("preset"):
-            base["preset"] = args["preset"]
-        cfg = PPOConfig.from_dict({**base, **kw})
-    else:
-        cfg = preset_config(preset, **kw)
-    try:
-        cfg.validate()
-    except ValueError as e:
-        p.error(str(e))
-    return cfg
+def field_docs(cls=PPOConfig) -> dict:
+    """{field name: its docstring} of a dataclass whose fields each have a string literal after
+    them (the ``--help`` text of its flags)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    out = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) \
+                and isinstance(nxt.value.value, str):
+            out[node.target.id] = " ".join(nxt.value.value.split())
+    return out

@@ -24,7 +24,8 @@ import torch
 from ..provenance import cpu_times, git_commit, steal_fraction
 from .algorithm import PPO
 from .checkpoint import find_resumable, load_checkpoint, policy_weights, save_checkpoint
-from .config import PPOConfig, parse_config
+from .cli import parse_config
+from .config import PPOConfig
 from .env import make_env
 from .networks import LOG_STD_MAX, ActorCritic, RunningNorm
 from .storage import RolloutStorage
