@@ -31,11 +31,11 @@ def main():
     ap.add_argument("--out", default="bench/results/ppo_throughput.json")
     args = ap.parse_args()
     res = dict(provenance(), envs=args.envs, presets={})
-    # the default, its 5 epochs of before, the networks and epochs it had before the speed issue
-    # (docs/throughput.md), the paper's
+    # the default, with 5 epochs, with the [256, 256] networks and 5 epochs the named
+    # experiments train with (docs/decisions.md), the paper's
     for name, preset, kw in (("parallel", "parallel", {}),
-                             ("parallel, 5 epochs (the default before)", "parallel", dict(epochs=5)),
-                             ("parallel, [256, 256], 5 epochs (the default before the speed issue)", "parallel",
+                             ("parallel, 5 epochs", "parallel", dict(epochs=5)),
+                             ("parallel, [256, 256], 5 epochs (the named experiments' networks)", "parallel",
                               dict(hidden=(256, 256), epochs=5)),
                              ("paper", "paper", {})):
         cfg = preset_config(preset, envs=args.envs, progress=False, checkpoint_every=10**6, **kw)

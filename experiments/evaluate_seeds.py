@@ -13,6 +13,7 @@ validation courses on which to choose checkpoints.
 import argparse
 from pathlib import Path
 
+import shlex
 import sys
 
 from taichi_quad.provenance import write_json
@@ -58,7 +59,7 @@ def main(argv=None):
         agg[key] = dict(mean=m, ci95_half=h, n=n)
     out = dict(label=args.label, course=args.course or "each checkpoint's own", episodes=args.episodes,
                seed_base=args.seed_base, checkpoints=per, summary=agg,
-               command=" ".join(["python", "experiments/evaluate_seeds.py", *(sys.argv[1:] if argv is None else argv)]))
+               command=shlex.join(["python", "experiments/evaluate_seeds.py", *(sys.argv[1:] if argv is None else argv)]))
     print("; ".join(f"{k} {100 * v['mean']:.1f}" + (f" +- {100 * v['ci95_half']:.1f}" if v["ci95_half"] is not None else "")
                     + " %" for k, v in agg.items()))
     if args.out:

@@ -10,14 +10,13 @@ STEPS = 6_000_000
 # issue made it [128, 128] (docs/throughput.md, "Time to a good policy").  Rows that name no
 # --hidden get these, so the committed tables stay reproducible.
 HIDDEN = "--hidden 256 256"
-# ... and 5 epochs per update (3 since the speed issue), for the same reason
+# ... and 5 epochs per update (the default is 3), for the same reason
 EPOCHS = "--epochs 5"
 
-# Nor do they choose checkpoints on selection courses while training (the default since the speed
-# issue): their trials evaluate the final policy, as the committed tables did, at the same cost.
+# Nor do they choose checkpoints on selection courses while training (what the default does): their trials evaluate the final policy, as the committed tables did, at the same cost.
 SELECT = "--select-every 0"
-# ... and train in the default physics, 10 substeps of 1 ms (the default trains in 6 since the
-# speed issue and evaluates in 10), as every committed table did
+# ... and train in the default physics, 10 substeps of 1 ms (the default trains in 6
+# and evaluates in 10), as every committed table did
 TRAIN_ENV = "--train-env-kw ''"
 
 # ... and name their reward: the trainer's default is DRS with a 6 m/s target since the speed

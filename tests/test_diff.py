@@ -16,7 +16,7 @@ from taichi_quad.config import DEFAULT_STANCE
 
 T = 40  # substeps (4 PD ticks)
 EPS = 1e-5  # central differences: truncation ~EPS^2, round-off ~1e-16 |L| / EPS
-TOL = 1e-3  # the bound on the relative error where the dynamics are smooth
+TOL = 1e-3  # the bound we hold the relative error to where the dynamics are smooth
 
 
 N_ENVS = 5

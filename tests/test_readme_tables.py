@@ -105,3 +105,23 @@ def test_each_committed_summary_is_what_its_trial_records_give(sweep):
         assert _close(key(row["trials"]), key(got["trials"]))
     assert set(fresh["rows"]) == set(committed["rows"])
     assert fresh["commit"] == committed["commit"] and fresh["machine"] == committed["machine"]
+
+
+def test_the_readme_fits_a_screen_and_its_layout_map_is_true():
+    text = (ROOT / "README.md").read_text()
+    lines = text.splitlines()
+    assert len(lines) <= 200, len(lines)
+    at = lines.index("## Layout")
+    assert at < 80
+    start = lines.index("```", at) + 1
+    end = lines.index("```", start)
+    parent = None
+    for line in lines[start:end]:
+        names = line.split("  ")[0].strip() if not line.startswith("  ") else line.strip().split("  ")[0]
+        top = not line.startswith("  ")
+        for name in [n.strip() for n in names.split(",")]:
+            path = (ROOT / name) if top else (ROOT / parent / name)
+            assert path.exists(), f"the layout map names {name!r}, which does not exist"
+        if top and names.endswith("/") and "," not in names:
+            parent = names
+    assert rt.loose_tables(text) == []  # every table is generated from its files

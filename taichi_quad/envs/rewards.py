@@ -21,7 +21,7 @@ table gives the contact coefficients larger.  Modes:
   k2 = (c6 + c7) / 2.
 * ``drs-v6`` (a preset, not a mode): ``drs`` with the target speed v* = 6 m/s instead of the
   paper's 4.  The default command's (the ``parallel`` preset of ``taichi_quad.rl``), because it
-  learns to cross the courses sooner (measured in docs/throughput.md, "The reward"); ``--reward drs`` is the
+  learns to cross the courses sooner (measured in docs/decisions.md); ``--reward drs`` is the
   paper's.
 * ``baseline``: BipedalWalker-v3's reward: 130/30 per metre of forward progress, minus
   5 x the change of |pitch|, minus 0.00035 x 80 x sum |tau_i| / tau_max, and -100 on a fall.

@@ -6,7 +6,7 @@ courses (seeds 2**21 and 2**21 + 1: disjoint from training, from the validation 
 are measured on, 2**20 + 1000, and from the test courses, 2**20). At each ``--at`` time the
 checkpoint with the best selection score among those written by then (the worse of rough and
 flat success; a tie goes to the newer) is evaluated on 500 + 500 validation courses, against the
-speed issue's goals, as time_to_success.py evaluates the newest checkpoint.
+time-to-policy goals, as time_to_success.py evaluates the newest checkpoint.
 
     python experiments/checkpoint_selection.py --work runs/time_to_success --seeds 0 1 2
 
