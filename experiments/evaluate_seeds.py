@@ -17,7 +17,8 @@ import shlex
 import sys
 
 from taichi_quad.provenance import write_json
-from taichi_quad.rl.evaluate import EVAL_SEED_BASE, eval_env_config, flat_rates, load_policy, run_terrains
+from taichi_quad.rl.evaluate import (EVAL_SEED_BASE, eval_env_config, evaluation_course, flat_rates, load_policy,
+                                     run_terrains)
 from taichi_quad.stats import t_interval, wilson
 
 
@@ -25,6 +26,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoints", nargs="+")
     ap.add_argument("--course", default="", help="course preset (default: each checkpoint's own)")
+    ap.add_argument("--course-kw", default="", help="CourseConfig keys on top of the course, e.g. 'gap_width=7,9'")
     ap.add_argument("--episodes", type=int, default=500)
     ap.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE)
     ap.add_argument("--label", default="")
@@ -34,6 +36,10 @@ def main(argv=None):
     for c in args.checkpoints:
         if not Path(c).is_file():
             ap.error(f"checkpoint {c} does not exist")
+    try:
+        evaluation_course(args.course, args.course_kw)  # a clear error before anything compiles
+    except ValueError as exc:
+        ap.error(str(exc))
     import taichi_quad as tq
 
     tq.init(args.arch)
@@ -41,9 +47,10 @@ def main(argv=None):
     envs = {}  # checkpoints with the same evaluation env share it (built, and compiled, once)
     for c in args.checkpoints:
         cfg, model, norm = load_policy(c)
-        row = dict(checkpoint=str(c), seed=cfg.seed, course=args.course or cfg.course_name)
-        key = repr(eval_env_config(cfg, True, args.course))
-        res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course,
+        course = evaluation_course(args.course or cfg.course_name, args.course_kw) if args.course_kw else args.course
+        row = dict(checkpoint=str(c), seed=cfg.seed, course=args.course or cfg.course_name, course_kw=args.course_kw)
+        key = repr(eval_env_config(cfg, True, course))
+        res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course,
                            envs=envs.setdefault(key, {}))
         row.update(flat_rates(res, ("success_rate", "fall_rate", "mean_speed", "failures")))
         for terrain in ("rough", "flat"):

@@ -205,3 +205,44 @@ def course_config(course="default", **overrides) -> CourseConfig:
     else:
         raise ValueError(f"course: expected one of {', '.join(COURSES)} or a CourseConfig, got {course!r}")
     return dataclasses.replace(base, **overrides)
+
+
+def parse_course_kw(text: str) -> dict:
+    """``"gap_width=7,9,n_obstacles=3"`` -> ``{"gap_width": (7.0, 9.0), "n_obstacles": 3}``: keys
+    of :class:`CourseConfig`, a range field (``gap_width``, ``stump_height``, ...) taking two
+    numbers and every other field one; a value without a key continues the range before it.
+    Unknown keys and malformed values are a ``ValueError`` naming them."""
+    known = {f.name: f for f in dataclasses.fields(CourseConfig)}
+    ranges = {n for n, f in known.items() if "tuple" in str(f.type)}
+    items, key = {}, None
+    for tok in filter(None, (t.strip() for t in str(text).split(","))):
+        if "=" in tok:
+            key, val = (t.strip() for t in tok.split("=", 1))
+            if key not in known:
+                raise ValueError(f"course_kw: unknown key {key!r}; known: {', '.join(sorted(known))}")
+            if key in items:
+                raise ValueError(f"course_kw: {key!r} given twice")
+            items[key] = [val]
+        elif key is None:
+            raise ValueError(f"course_kw: expected key=value, got {tok!r}")
+        else:
+            items[key].append(tok)
+    out = {}
+    for k, vals in items.items():
+        want = 2 if k in ranges else 1
+        if len(vals) != want:
+            raise ValueError(f"course_kw: {k} takes {'a range lo,hi' if want == 2 else 'one value'}, got {','.join(vals)!r}")
+        try:
+            if k in ranges:
+                out[k] = tuple(float(v) for v in vals)
+            elif known[k].type in (bool, "bool"):
+                if vals[0].lower() not in ("true", "false"):
+                    raise ValueError
+                out[k] = vals[0].lower() == "true"
+            elif known[k].type in (int, "int"):
+                out[k] = int(vals[0])
+            else:
+                out[k] = float(vals[0])
+        except ValueError:
+            raise ValueError(f"course_kw: {k}={','.join(vals)!r} is not a {known[k].type}") from None
+    return out

@@ -177,3 +177,29 @@ def test_a_reused_evaluation_env_gives_a_new_envs_results(f32):
     assert run_episodes(cfg, model, None, True, 3, seed=21, env=env, actions="sample") == sampled
     with pytest.raises(ValueError, match="actions"):
         run_episodes(cfg, model, None, True, 3, seed=21, env=env, actions="greedy")
+
+
+def test_course_keys_parse_with_ranges_and_bad_ones_are_clear_errors(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from taichi_quad.courses import parse_course_kw
+    from taichi_quad.rl.evaluate import evaluation_course
+
+    assert parse_course_kw("gap_width=7,9,n_obstacles=3,rough=false") == dict(gap_width=(7.0, 9.0), n_obstacles=3,
+                                                                             rough=False)
+    assert parse_course_kw("") == {}
+    for bad, match in (("gap_width=7", "range"), ("n_obstacles=3,4", "one value"), ("colour=red", "unknown key"),
+                       ("7,9", "key=value"), ("n_obstacles=many", "not a"), ("gap_depth=1,gap_depth=2", "twice")):
+        with pytest.raises(ValueError, match=match):
+            parse_course_kw(bad)
+    c = evaluation_course("challenging", "gap_width=7,9")
+    assert c.gap_width == (7.0, 9.0) and c.stump_height == course_config("challenging").stump_height
+    assert evaluation_course("challenging", "") == "challenging"
+    with pytest.raises(ValueError, match="gap_width"):
+        evaluation_course("", "gap_width=9,7")  # CourseConfig's own check: lo <= hi
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "rl" / "evaluate.py"), str(root / "policies" / "drs.pt"),
+                        "--course-kw", "gap_width=7"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 2 and "gap_width takes a range" in r.stderr

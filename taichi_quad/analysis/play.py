@@ -16,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
+from ..courses import COURSES
 
 ROOT = Path(__file__).resolve().parents[2]
 POLICY_DIR = ROOT / "policies"
@@ -126,7 +126,7 @@ class Player:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("policies", nargs="*", help="policy files (default: policies/drs.pt first, then the others in policies/)")
-    ap.add_argument("--course", default="", choices=["", "default", "challenging", "rough", "flat"],
+    ap.add_argument("--course", default="", choices=["", *COURSES, "rough", "flat"],
                     help="course preset (default: the first policy's own); 'rough' / 'flat' (older spelling): the "
                          "default course, rough or flat")
     ap.add_argument("--flat", action="store_true", help="flat ground instead of rough")

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..courses import COURSES, CourseConfig
+
 from ..envs.layout import ACTION_DIM, OBS_DIM
 from .checkpoint import load_checkpoint, policy_weights
 from .config import PPOConfig
@@ -77,8 +79,11 @@ def eval_env_config(cfg, rough: bool, course: str = ""):
     ``course``), rough or flat, at full difficulty (never the curriculum's levels)."""
     import dataclasses
 
+    from ..courses import CourseConfig
     from ..envs.config import with_overrides
 
+    if isinstance(course, CourseConfig):  # a custom course (course_config with --course-kw keys)
+        return with_overrides(env_kwargs(cfg)["config"].replace(curriculum=False), rough=rough, course=course)
     if course:
         cfg = dataclasses.replace(cfg, course=course)
     return with_overrides(env_kwargs(cfg)["config"].replace(curriculum=False), rough=rough)
@@ -173,7 +178,7 @@ def run_terrains(cfg, model, norm, episodes: int, seed_base: int, course: str = 
     if actions not in ACTIONS:
         raise ValueError(f"actions: expected one of {ACTIONS}, got {actions!r}")
     configs = [eval_env_config(cfg, rough, course) for rough in (True, False)]
-    key = ("rough+flat", episodes, course)
+    key = ("rough+flat", episodes, repr(course))  # a CourseConfig is not hashable; its repr is its fields
     env = None if envs is None else envs.get(key)
     if env is None:
         env = make_eval_env(cfg, True, 2 * episodes, course)
@@ -196,6 +201,19 @@ def flat_rates(res: dict, keys=("success_rate", "fall_rate")) -> dict:
     return {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in keys}
 
 
+def evaluation_course(course: str = "", course_kw: str = ""):
+    """What ``--course`` and ``--course-kw`` name: "" (each policy's own course), a preset's
+    name, or, with keys, that preset's :class:`~taichi_quad.courses.CourseConfig` with them
+    ("" then stands for the default preset here; the caller rebuilds it on the policy's own)."""
+    from ..courses import course_config, parse_course_kw
+
+    if course:
+        course_config(course)  # a clear error for an unknown name
+    if not course_kw.strip():
+        return course
+    return course_config(course or "default", **parse_course_kw(course_kw))
+
+
 def main(argv=None, description: str = ""):
     ap = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint")
@@ -205,7 +223,9 @@ def main(argv=None, description: str = ""):
                     help="course seeds: rough seed-base, flat seed-base + 1 (default 2**20, the test set; pick another "
                          "base, e.g. 2**20 + 1000, to select checkpoints without touching the test courses)")
     ap.add_argument("--course", default="", help="course preset to evaluate on (default: the one the policy "
-                                                 "was trained on): default, challenging")
+                                                 "was trained on): " + ", ".join(COURSES))
+    ap.add_argument("--course-kw", default="", help="CourseConfig keys on top of the course, e.g. "
+                                                    "'gap_width=7,9,n_obstacles=3' (a range takes lo,hi)")
     ap.add_argument("--actions", default="mean", choices=ACTIONS,
                     help="mean: the deterministic policy (the paper's test); sample: draw actions as in training")
     ap.add_argument("--out", default="")
@@ -214,15 +234,17 @@ def main(argv=None, description: str = ""):
         ap.error("--episodes must be >= 1")
     from ..runtime import init
 
+    try:
+        course = evaluation_course(args.course, args.course_kw)  # a clear error before anything compiles
+    except ValueError as exc:
+        ap.error(str(exc))
     init(args.arch)
     cfg, model, norm = load_policy(args.checkpoint)
-    if args.course:
-        from ..courses import course_config
-
-        course_config(args.course)  # a clear error for an unknown name
+    if isinstance(course, CourseConfig):
+        course = evaluation_course(args.course or cfg.course_name, args.course_kw)
     out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name,
-               actions=args.actions)
-    out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=args.course, actions=args.actions))
+               course_kw=args.course_kw, actions=args.actions)
+    out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course, actions=args.actions))
     print(json.dumps(out, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))
