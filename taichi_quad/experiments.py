@@ -6,22 +6,11 @@ runs them x seeds as a Ray Tune sweep (``taichi_quad.sweep``).
 import shlex
 
 STEPS = 6_000_000
-# The networks every result in docs/ was trained with: the trainer's default until the speed
-# issue made it [128, 128] (docs/throughput.md, "Time to a good policy").  Rows that name no
-# --hidden get these, so the committed tables stay reproducible.
-HIDDEN = "--hidden 256 256"
-# ... and 5 epochs per update (the default is 3), for the same reason
-EPOCHS = "--epochs 5"
-
-# Nor do they choose checkpoints on selection courses while training (what the default does): their trials evaluate the final policy, as the committed tables did, at the same cost.
-SELECT = "--select-every 0"
-# ... and train in the default physics, 10 substeps of 1 ms (the default trains in 6
-# and evaluates in 10), as every committed table did
-TRAIN_ENV = "--train-env-kw ''"
-
-# ... and name their reward: the trainer's default is DRS with a 6 m/s target since the speed
-# issue, every committed row trained its own --reward (DRS: the paper's 4 m/s)
-REWARD = "--reward drs"
+# Every row trains from the 'tables' preset (taichi_quad.rl.config.PRESETS) unless it names
+# another: the [256, 256] networks, 5 epochs, no checkpoint selection, training in the default
+# 10 substeps and the paper's DRS at 4 m/s that every committed table was made with, so that
+# they stay reproducible while the default command moves on (docs/decisions.md).
+PRESET = "--preset tables"
 
 # name: (paper's row, ppo.py flags, paper's rough success/fall, flat success/fall)
 EXPERIMENTS = {
@@ -80,16 +69,8 @@ def flags(name: str, seed=None, total_steps=None) -> list:
         del args[i:i + 2]
     if "--total-steps" not in args:
         args += ["--total-steps", str(STEPS if total_steps is None else int(total_steps))]
-    if "--reward" not in args:
-        args += shlex.split(REWARD)
-    if "--hidden" not in args and "--preset" not in args:
-        args += shlex.split(HIDDEN)
-    if "--epochs" not in args and "--preset" not in args:
-        args += shlex.split(EPOCHS)
-    if "--select-every" not in args:
-        args += shlex.split(SELECT)
-    if "--train-env-kw" not in args:
-        args += shlex.split(TRAIN_ENV)
+    if "--preset" not in args:
+        args += shlex.split(PRESET)
     if seed is not None:
         args += ["--seed", str(int(seed))]
     return args

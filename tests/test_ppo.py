@@ -525,6 +525,8 @@ def test_default_command_selects_checkpoints_and_experiments_do_not():
     assert ppo.parse_config([]).epochs == 3 and ppo.parse_config(flags("exp5_drs")).epochs == 5
     assert ppo.parse_config(flags("exp5_drs")).hidden == (256, 256)
     assert ppo.parse_config(flags("exp5_paper_preset")).epochs == 20
+    # ... which is the named preset 'tables'
+    assert ppo.parse_config(flags("exp5_drs")).preset == "tables" and ppo.parse_config(["--preset", "tables"]).epochs == 5
 
 
 def test_default_command_trains_in_6_substeps_and_evaluates_in_10_experiments_train_in_10():

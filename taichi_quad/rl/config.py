@@ -17,6 +17,10 @@ Presets:
   entropy coefficient 0.001, advantages normalised, grad-norm clip 1, 6.14 M steps; on
   taichi_quad envs the checkpoint is chosen on selection courses every 50 iterations
   (``select_every``, ``checkpoints/best.pt``; :mod:`~taichi_quad.rl.selection`).
+* ``tables``: ``parallel`` as every committed table of the named experiments trained:
+  [256, 256] networks, 5 epochs, no checkpoint selection, training in the default 10 substeps,
+  the paper's DRS at 4 m/s.  Every experiment of :mod:`taichi_quad.experiments` that names no
+  preset trains from it.
 """
 import ast
 import inspect
@@ -49,7 +53,7 @@ class PPOConfig:
 
     # ---- run: what to train, where, and the files it writes
     preset: str = "parallel"
-    """the preset whose values the other options start from: 'parallel' (the default command) or 'paper' (RLlib's)"""
+    """the preset whose values the other options start from: 'parallel' (the default command), 'paper' (RLlib's) or 'tables' (what the named experiments' committed tables trained with)"""
     env_id: str = "TaichiQuad-v0"
     """a taichi_quad Gymnasium id (one per course preset, e.g. TaichiQuadChallenging-v0) or any gymnasium.make_vec id"""
     envs: int = 512
@@ -261,6 +265,10 @@ PRESETS = {
     # reward: the paper's DRS with a 6 m/s target instead of 4 ("drs"), which learns to cross the
     # courses sooner (docs/decisions.md)
     "parallel": dict(select_every=50, train_env_kw="model.substeps=6", reward="drs-v6"),
+    # what every committed table of the named experiments (taichi_quad/experiments.py) trained
+    # with: [256, 256] networks and 5 epochs, no checkpoint selection (each trial evaluates its
+    # final policy), the default physics for training too, and the paper's DRS at 4 m/s
+    "tables": dict(hidden=(256, 256), epochs=5, select_every=0, train_env_kw="", reward="drs"),
     "paper": dict(
         train_batch=4000, gamma=0.99, lam=0.95, hidden=(256, 256), state_dependent_std=True, init_log_std=0.0, lr=5e-5,
         lr_schedule="fixed", epochs=20, minibatch_size=20, clip=0.3, vf_coef=0.62, ent_coef=0.00045, kl_coeff=1.0,
