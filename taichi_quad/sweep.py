@@ -72,10 +72,9 @@ def trial(config: dict) -> None:
     if prior is not None:
         # finished in an earlier run of this sweep whose Ray state is not here (another machine):
         # its record stands; report its result again instead of training anew
-        rec = json.loads((trial_dir.parent / prior / TRIAL_RECORD).read_text())
-        write_trial_record(trial_dir, config, rec["metrics"], None, machine=rec.get("machine"))
-        (trial_dir / "prior.txt").write_text(prior + "\n")
-        tune.report(rec["metrics"])
+        write_trial_record(trial_dir, config, prior["metrics"], None, machine=prior.get("machine"))
+        (trial_dir / "prior.txt").write_text(prior["folder"] + "\n")
+        tune.report(prior["metrics"])
         return
     # one line per start of this trial (retries, restored sweeps); kept in the checkpoints too,
     # since a restored sweep starts from a fresh local trial folder
@@ -215,12 +214,14 @@ def write_curve(metrics_jsonl, out_csv, max_rows: int = CURVE_ROWS) -> int:
 
 
 def finished_trials(path) -> dict:
-    """{"experiment:seed": trial folder name} of the finished trials a sweep folder's records
-    hold (the original where a later run reported it again)."""
+    """{"experiment:seed": {folder, metrics, machine}} of the finished trials a sweep folder's
+    records hold (the original where a later run reported it again): what a trial of a new run
+    reports instead of training (it runs where the storage folder may not be at hand)."""
     out = {}
     for r in read_trials(path):
         if r.error is None and (r.metrics or {}).get("done_training") and r.config:
-            out[f"{r.config['name']}:{int(r.config['seed'])}"] = Path(r.path).name
+            out[f"{r.config['name']}:{int(r.config['seed'])}"] = dict(folder=Path(r.path).name, metrics=r.metrics,
+                                                                    machine=_trial_machine(r))
     return out
 
 
