@@ -46,7 +46,7 @@ class RslQuadEnv(VecEnv):
 
 def train_cfg(ours) -> dict:
     """rsl_rl OnPolicyRunner config equal to our PPOConfig ``ours`` (the ``parallel`` preset)."""
-    mlp = dict(class_name="MLPModel", hidden_dims=list(ours.hidden), activation=ours.activation, obs_normalization=ours.obs_norm)
+    mlp = dict(class_name="MLPModel", hidden_dims=list(ours.hidden), activation="tanh", obs_normalization=ours.obs_norm)
     return dict(
         num_steps_per_env=ours.steps_per_env,
         save_interval=10**9,

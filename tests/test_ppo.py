@@ -309,32 +309,14 @@ def test_reward_and_env_overrides_reach_the_env():
     assert ec.course.gap_depth == 6.0 and not ec.course.rough and ec.model.friction == 1.5
     assert ec.lidar.max_range == 25.0 and ec.model.kp == tq.ModelConfig().kp and ec.course.n_obstacles == 5
 
-
-def test_train_course_kw_changes_the_training_course_only():
-    from taichi_quad.rl.env import env_kwargs
-    from taichi_quad.rl.evaluate import eval_env_config
-
-    cfg = ppo.PPOConfig(env_kw="course.gap_depth=6", train_course_kw="n_obstacles=7, p_gap=0.6")
-    cfg.validate()
-    train = env_kwargs(cfg, training=True)["config"].course
-    assert (train.n_obstacles, train.p_gap, train.gap_depth) == (7, 0.6, 6.0)  # on top of env_kw's
-    for course in (cfg.env_config().course, env_kwargs(cfg)["config"].course, eval_env_config(cfg, True).course):
-        assert (course.n_obstacles, course.p_gap, course.gap_depth) == (5, 0.5, 6.0)  # selection, evaluation
-    with pytest.raises(ValueError, match="train_course_kw: unknown key 'n_obstacle'"):
-        ppo.PPOConfig(train_course_kw="n_obstacle=7").validate()
-    with pytest.raises(ValueError, match="n_obstacles"):
-        ppo.PPOConfig(train_course_kw="n_obstacles=-1").validate()
-
-
 def test_train_env_kw_changes_the_training_env_only():
     from taichi_quad.rl.env import env_kwargs
     from taichi_quad.rl.evaluate import eval_env_config
 
-    cfg = ppo.PPOConfig(env_kw="model.friction=1.5,course.gap_depth=6", train_env_kw="model.substeps=6, model.friction=1.2",
-                        train_course_kw="n_obstacles=7")
+    cfg = ppo.PPOConfig(env_kw="model.friction=1.5,course.gap_depth=6", train_env_kw="model.substeps=6, model.friction=1.2")
     cfg.validate()
     train = env_kwargs(cfg, training=True)["config"]
-    assert (train.model.substeps, train.model.friction, train.course.gap_depth, train.course.n_obstacles) == (6, 1.2, 6.0, 7)
+    assert (train.model.substeps, train.model.friction, train.course.gap_depth) == (6, 1.2, 6.0)
     default_substeps = tq.ModelConfig().substeps
     assert default_substeps != 6
     for ec in (cfg.env_config(), env_kwargs(cfg)["config"], eval_env_config(cfg, True)):  # selection, evaluation
@@ -398,56 +380,6 @@ def test_ctrl_c_writes_a_checkpoint(tmp_path):
     assert "interrupted" in out
     d = ppo.load_checkpoint(tmp_path / "sig" / "checkpoints" / "last.pt")
     assert d["iteration"] >= 2
-
-
-def test_reward_norm_divides_by_the_running_std_of_the_return_and_resumes(tmp_path):
-    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False,
-                        out_dir=str(tmp_path), run_name="rn", hidden=(8, 8), reward_norm=True, checkpoint_every=1)
-    tr = ppo.Trainer(cfg)
-    seen, step = _record_steps(tr)
-    buf, terms = tr.collect()
-    acc, returns, expected = np.zeros(5), [], []
-    for _nobs, r, term, trunc, _info in seen:  # the discounted return of each env, restarting at episode ends
-        acc = acc * cfg.gamma + r
-        returns.append(acc.copy())
-        expected.append(r / np.sqrt(np.var(np.concatenate(returns)) + 1e-8))
-        acc[term | trunc] = 0.0
-    np.testing.assert_allclose(buf["rew"].numpy(), np.array(expected), rtol=1e-3)  # the normaliser's prior: count 1e-4
-    assert terms["reward_per_step"] == pytest.approx(np.mean([s[1] for s in seen]))  # the log keeps raw rewards
-    tr.env.step = step
-    last = tr.train(tmp_path / "rn")
-    resumed = ppo.Trainer(ppo.PPOConfig(**{**cfg.__dict__, "resume": str(last)}))
-    assert np.array_equal(resumed.ret_acc, tr.ret_acc) and resumed.ret_norm.var == pytest.approx(tr.ret_norm.var)
-
-
-def test_policy_avg_is_a_moving_average_that_evaluation_export_and_resume_use(tmp_path, monkeypatch):
-    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=36, progress=False,
-                        out_dir=str(tmp_path), run_name="avg", hidden=(8, 8), policy_avg=0.8, checkpoint_every=1)
-    tr = ppo.Trainer(cfg)
-    avg = _params(tr.model)  # the average starts at the initial weights
-    for _ in range(2):
-        buf, _ = tr.collect()
-        tr.update(buf)
-        avg = 0.8 * avg + 0.2 * _params(tr.model)
-        assert torch.allclose(_params(tr.model_avg), avg, atol=1e-6)
-    assert not torch.allclose(_params(tr.model_avg), _params(tr.model), atol=1e-4)
-    last = tr.train(tmp_path / "avg")
-    # evaluation and export act with the average, not the last weights
-    from taichi_quad.rl import evaluate
-
-    monkeypatch.setattr(evaluate, "OBS_DIM", 2)  # Countdown's networks
-    monkeypatch.setattr(evaluate, "ACTION_DIM", 1)
-    _cfg, model, _norm = evaluate.load_policy(last)
-    assert torch.equal(_params(model), _params(tr.model_avg)) and tr.policy_model is tr.model_avg
-    pol = ppo.load_checkpoint(ppo.export_policy(last, tmp_path / "pol.pt"), policy_ok=True)
-    assert all(torch.equal(pol["model"][k], v) for k, v in tr.model_avg.state_dict().items())
-    # a resumed run continues both
-    resumed = ppo.Trainer(ppo.PPOConfig(**{**cfg.__dict__, "resume": str(last)}))
-    assert torch.equal(_params(resumed.model_avg), _params(tr.model_avg))
-    assert torch.equal(_params(resumed.model), _params(tr.model))
-    with pytest.raises(ValueError, match="policy_avg"):
-        ppo.PPOConfig(env_id="Countdown-v0", policy_avg=1.0).validate()
-
 
 def test_selection_keeps_the_best_a_tie_going_to_the_newer(monkeypatch):
     """The selector's bookkeeping, with scripted evaluation results: the score is the worse of
@@ -565,104 +497,6 @@ def test_default_command_trains_drs_at_6_m_s_the_paper_preset_and_experiments_at
     assert reward(flags("exp5_drs")).v_target == reward(flags("hard_drs")).v_target == 4.0
     assert reward(flags("hard_drs_v6")).v_target == 6.0
 
-
-def test_late_schedules_anneal_the_kl_target_and_cap_the_std_from_anneal_from(tmp_path):
-    from taichi_quad.rl.algorithm import anneal
-
-    assert anneal(0.01, 0.002, 0.3, 0.5) == 0.01 and anneal(0.01, 0.002, 1.2, 0.5) == 0.002
-    assert anneal(0.01, 0.002, 0.75, 0.5) == pytest.approx(0.006)
-    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=240, progress=False,
-                        out_dir=str(tmp_path), run_name="sched", hidden=(8, 8), init_log_std=-1.0,
-                        desired_kl_final=0.002, std_final=0.1, anneal_from=0.5, checkpoint_every=1)
-    tr = ppo.Trainer(cfg)
-    tr.train(tmp_path / "sched")
-    rows = [json.loads(line) for line in (tmp_path / "sched" / "metrics.jsonl").read_text().splitlines()]
-    assert len(rows) == 4  # progress 0, 0.25, 0.5, 0.75 at the iterations' starts
-    assert [r["desired_kl"] for r in rows] == pytest.approx([0.01, 0.01, 0.01, 0.006])
-    caps = [r["log_std_max"] for r in rows]
-    assert caps == pytest.approx([2.0, 2.0, -1.0, 0.5 * (-1.0 + np.log(0.1))])  # no cap before anneal_from
-    # the sampled actions' std obeys the cap, the parameter itself is not touched
-    tr.model.log_std.data.fill_(0.0)
-    tr.model.log_std_max = float(np.log(0.1))
-    _mu, log_std = tr.model.dist_params(torch.zeros(3, 2))
-    assert torch.allclose(log_std, torch.full_like(log_std, np.log(0.1))) and float(tr.model.log_std.detach()[0]) == 0.0
-    with pytest.raises(ValueError, match="std_final"):
-        ppo.PPOConfig(env_id="Countdown-v0", std_final=-1.0).validate()
-    with pytest.raises(ValueError, match="state-dependent"):
-        ppo.PPOConfig(env_id="Countdown-v0", std_final=0.1, state_dependent_std=True).validate()
-
-
-def test_per_network_grad_clip_clips_the_policy_and_the_value_gradients_each_on_its_own():
-    from taichi_quad.rl.algorithm import PPO
-    from taichi_quad.rl.networks import ActorCritic
-
-    torch.manual_seed(0)
-    model = ActorCritic(3, 2, hidden=(8, 8))
-    groups = {}
-    for mode in ("global", "per_network"):
-        alg = PPO(model, ppo.PPOConfig(env_id="Countdown-v0", grad_clip=mode))
-        groups[mode] = alg.clip_groups
-    assert [len(g) for g in groups["global"]] == [len(list(model.parameters()))]
-    pol, val = groups["per_network"]
-    assert {id(p) for p in val} == {id(p) for p in model.v.parameters()} and any(p is model.log_std for p in pol)
-    # a value loss far above the policy's: clipped globally, the policy's gradient all but vanishes;
-    # clipped per network, it keeps its own norm (min(norm, 1))
-    o = torch.randn(64, 3)
-
-    def policy_grad_norm(groups_):
-        model.zero_grad()
-        mu, _ = model.dist_params(o)
-        ((mu - 1.0) ** 2).sum(-1).mean().mul(100).add(1e4 * (model.value(o) - 100.0).pow(2).mean()).backward()
-        for g in groups_:
-            torch.nn.utils.clip_grad_norm_(g, 1.0)
-        return float(torch.sqrt(sum((p.grad ** 2).sum() for p in pol if p.grad is not None)))
-
-    unclipped = policy_grad_norm([])
-    assert policy_grad_norm(groups["per_network"]) == pytest.approx(min(unclipped, 1.0), rel=1e-5)
-    assert policy_grad_norm(groups["global"]) < unclipped / 10
-    with pytest.raises(ValueError, match="grad_clip"):
-        ppo.PPOConfig(env_id="Countdown-v0", grad_clip="both").validate()
-
-
-def test_bound_loss_is_zero_inside_and_an_update_pulls_a_mean_beyond_it_back():
-    from taichi_quad.rl.algorithm import PPO, bound_loss
-    from taichi_quad.rl.networks import ActorCritic
-
-    mu = torch.tensor([[0.5, -1.05], [1.6, -2.1]], requires_grad=True)
-    bl = bound_loss(mu, 1.1)
-    assert bl.item() == pytest.approx((0.5 ** 2 + 1.0 ** 2) / 2)  # (1.6 - 1.1)^2 + (2.1 - 1.1)^2, mean of 2 rows
-    bl.backward()
-    assert mu.grad.flatten().tolist() == pytest.approx([0.0, 0.0, 0.5, -1.0])  # pushes 1.6 down and -2.1 up, nothing inside
-
-    # a policy whose mean sits at +3 on an action the advantages say nothing about: with the
-    # bounds loss the update brings it toward the box, without it the mean stays out there
-    def mean_after(bound_coef):
-        torch.manual_seed(0)
-        model = ActorCritic(3, 1, hidden=(8, 8))
-        with torch.no_grad():
-            model.pi[-1].bias.fill_(3.0)
-        cfg = ppo.PPOConfig(env_id="Countdown-v0", bound_coef=bound_coef, epochs=20, minibatches=1, lr=1e-2,
-                            lr_schedule="fixed", ent_coef=0.0)
-        alg = PPO(model, cfg)
-        n = 256
-        o = torch.randn(n, 3)
-        with torch.no_grad():
-            m, ls = model.dist_params(o)
-        a = m + torch.exp(ls) * torch.randn_like(m)
-        flat = dict(obs=o, act=a, logp=ActorCritic.log_prob(m, ls, a), adv=torch.randn(n), ret=torch.zeros(n),
-                    mu=m, log_std=ls)
-        stats = alg.update(flat, iteration=0)
-        with torch.no_grad():
-            return model.dist_params(o)[0].mean().item(), stats
-
-    off, stats_off = mean_after(0.0)
-    on, stats_on = mean_after(0.1)
-    assert "bound_loss" not in stats_off and stats_on["bound_loss"] > 1.0  # (3 - 1.1)^2 at the start
-    assert on < off - 0.3 and on < 2.7
-    with pytest.raises(ValueError, match="bound_coef"):
-        ppo.PPOConfig(env_id="Countdown-v0", bound_coef=-1.0).validate()
-
-
 def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
     cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=120, progress=False, epochs=2,
                         out_dir=str(tmp_path), run_name="old", hidden=(8, 8), checkpoint_every=1, seed=3)
@@ -681,31 +515,14 @@ def test_resume_from_the_command_line_takes_the_checkpoints_config(tmp_path):
     assert (tmp_path / "old" / "metrics.jsonl").read_text() == before
 
 
-def test_elu_activation_builds_both_networks_and_evaluation_and_export_rebuild_it(tmp_path, monkeypatch):
-    cfg = ppo.PPOConfig(env_id="Countdown-v0", envs=5, rollout_steps=12, total_steps=24, progress=False,
-                        out_dir=str(tmp_path), run_name="elu", hidden=(8, 8), activation="elu", checkpoint_every=1)
-    cfg.validate()
-    tr = ppo.Trainer(cfg)
-    for net in (tr.model.pi, tr.model.v):
-        kinds = [type(m) for m in net]
-        assert kinds.count(torch.nn.ELU) == 2 and torch.nn.Tanh not in kinds
-    last = tr.train(tmp_path / "elu")
-    from taichi_quad.rl import evaluate
-    from taichi_quad.rl.export import DeployPolicy
+def test_options_measured_and_removed_are_refused_in_a_checkpoint_that_used_them():
+    from taichi_quad.rl.config import REMOVED
 
-    monkeypatch.setattr(evaluate, "OBS_DIM", 2)  # Countdown's networks
-    monkeypatch.setattr(evaluate, "ACTION_DIM", 1)
-    _cfg, model, norm = evaluate.load_policy(last)  # rebuilt from the checkpoint's config: ELU, same weights
-    assert any(isinstance(m, torch.nn.ELU) for m in model.pi)
-    x = torch.randn(7, 2)
-    with torch.no_grad():
-        assert torch.equal(model.pi(x), tr.model.pi(x))
-        out = DeployPolicy(model, norm).eval()(x)  # the export: normaliser, then the ELU actor's mean
-        want = torch.clamp(tr.model.pi(torch.as_tensor(norm(x.numpy()), dtype=torch.float32)), -1, 1)
-    assert torch.allclose(out, want, atol=1e-5)
-    # a checkpoint's config from before the option has no such key: tanh, as it was trained
-    assert ppo.PPOConfig.from_dict({"env_id": "Countdown-v0"}).activation == "tanh"
-    with pytest.raises(ValueError, match="activation"):
-        ppo.PPOConfig(env_id="Countdown-v0", activation="relu").validate()
-    with pytest.raises(ValueError, match="activation"):
-        ppo.ActorCritic(2, 1, (8,), activation="relu")
+    old = {"env_id": "Countdown-v0", "reward_norm": False, "policy_avg": 0.0, "activation": "tanh", "bound_soft": 1.1,
+           "train_course_kw": "", "grad_clip": "global"}  # what a shipped policy's config holds
+    assert ppo.PPOConfig.from_dict(old).env_id == "Countdown-v0"
+    for key, used in (("activation", "elu"), ("policy_avg", 0.95), ("reward_norm", True), ("train_course_kw", "n_obstacles=7"),
+                      ("grad_clip", "per_network"), ("bound_coef", 0.01), ("std_final", 0.1), ("desired_kl_final", 0.002)):
+        assert key in REMOVED and not hasattr(ppo.PPOConfig(), key)
+        with pytest.raises(ValueError, match=f"trained with {key}="):
+            ppo.PPOConfig.from_dict(dict(old, **{key: used}))

@@ -6,7 +6,6 @@ evaluated like that bench's thresholds (500 rough + 500 flat validation courses)
     python experiments/checkpoint_average.py --work runs/time_to_success --seeds 0 1 2 --last 4
 
 Compare with the single newest checkpoint in that run's bench/results/time_to_success*.json.
-(In training, ``--policy-avg`` keeps an exponential moving average instead.)
 """
 import argparse
 import json

@@ -3,13 +3,13 @@ flags, so that a late-training change is compared with the runs' own continuatio
 weights, optimiser state and courses.
 
 Seed-to-seed spread in this project is large (10-25 points between seeds at equal steps), so a
-change that only acts late in training (``--desired-kl-final``, ``--std-final``) is measured most
+change that only acts late in training (a lower KL target, say: ``--desired-kl 0.005``) is measured most
 cheaply this way: both arms share the first part, only the second half is trained again, and
 ``python experiments/compare_runs.py BASE WORK --from-iteration K`` then compares the two by seed at
 every selection evaluation both have.
 
     python experiments/continue_runs.py --base <runs> --seeds 0 1 2 --from-iteration 250 \\
-        --ppo "--std-final 0.1" --work <runs_b>
+        --ppo "--desired-kl 0.005" --work <runs_b>
 
 For each seed it copies ``BASE/seed<S>/`` (config.json, metrics.jsonl and
 ``checkpoints/iter_<K>.pt``) to ``WORK/seed<S>/`` and runs ``python rl/ppo.py --resume
@@ -49,7 +49,7 @@ def main(argv=None):
     ap.add_argument("--base", required=True, help="a folder of seed<S>/ runs (experiments/time_to_success.py's --work)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--from-iteration", type=int, default=250)
-    ap.add_argument("--ppo", default="", help="rl/ppo.py flags for the continuation, e.g. '--std-final 0.1'")
+    ap.add_argument("--ppo", default="", help="rl/ppo.py flags for the continuation, e.g. '--desired-kl 0.005'")
     ap.add_argument("--work", required=True, help="where the continued runs go")
     args = ap.parse_args(argv)
     work = Path(args.work)

@@ -1,6 +1,5 @@
 """The PPO update: clipped surrogate, (optionally clamped) value loss, entropy bonus, an
-optional KL penalty (RLlib), an optional bounds loss on the mean (rl_games) and an optional
-adaptive learning rate (rsl_rl)."""
+optional KL penalty (RLlib) and an optional adaptive learning rate (rsl_rl)."""
 import numpy as np
 import torch
 import torch.nn as nn
@@ -26,25 +25,10 @@ def adapt_lr(lr: float, kl: float, desired_kl: float, lo: float = 1e-5, hi: floa
     return lr
 
 
-def anneal(start: float, end: float, progress: float, anneal_from: float) -> float:
-    """``start`` until ``progress`` (0 .. 1 of the run) reaches ``anneal_from``, then linearly to
-    ``end`` at progress 1 (and ``end`` beyond)."""
-    if progress <= anneal_from:
-        return start
-    f = min(1.0, (progress - anneal_from) / (1.0 - anneal_from))
-    return start + f * (end - start)
-
-
 def value_loss(v, v_target, vf_clip: float):
     """Squared value error, clamped at ``vf_clip`` when > 0 (RLlib: zero gradient beyond)."""
     se = (v - v_target) ** 2
     return torch.clamp(se, 0.0, vf_clip).mean() if vf_clip > 0 else se.mean()
-
-
-def bound_loss(mu, soft: float):
-    """rl_games' bounds loss: the squared excess of the mean beyond +-``soft``, summed over action
-    dims, averaged over samples (0 inside the box)."""
-    return (torch.relu(mu - soft) ** 2 + torch.relu(-soft - mu) ** 2).sum(-1).mean()
 
 
 def gaussian_kl(mu0, log_std0, mu1, log_std1):
@@ -62,12 +46,6 @@ class PPO:
         self.lr = cfg.lr
         self.opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, eps=1e-5)
         self.kl_coeff = cfg.kl_coeff
-        # the parameter groups whose gradient norms are clipped (grad_clip)
-        if cfg.grad_clip == "per_network":
-            value = {id(p) for p in model.v.parameters()}
-            self.clip_groups = [[p for p in model.parameters() if id(p) not in value], list(model.v.parameters())]
-        else:
-            self.clip_groups = [list(model.parameters())]
 
     def state_dict(self) -> dict:
         return dict(optimizer=self.opt.state_dict(), kl_coeff=self.kl_coeff, lr=self.lr)
@@ -76,24 +54,13 @@ class PPO:
         self.opt.load_state_dict(d["optimizer"])
         self.kl_coeff, self.lr = d["kl_coeff"], d["lr"]
 
-    def desired_kl(self, progress: float) -> float:
-        """The adaptive lr's KL target at ``progress`` (0 .. 1 of the run; ``desired_kl_final``)."""
-        cfg = self.cfg
-        if cfg.desired_kl_final > 0:
-            return anneal(cfg.desired_kl, cfg.desired_kl_final, progress, cfg.anneal_from)
-        return cfg.desired_kl
-
-    def update(self, flat: dict, iteration: int, progress: float = 0.0) -> dict:
+    def update(self, flat: dict, iteration: int) -> dict:
         """Epochs of minibatch SGD on one rollout, ``flat`` as :meth:`RolloutStorage.flat` gives
-        it; ``progress`` (0 .. 1 of the run) sets the scheduled KL target. Returns the mean
-        losses, entropy, KL and clip fraction."""
+        it. Returns the mean losses, entropy, KL and clip fraction."""
         cfg = self.cfg
-        desired_kl = self.desired_kl(progress)
         n = flat["adv"].shape[0]
         mb = cfg.minibatch_size if cfg.minibatch_size > 0 else max(1, n // cfg.minibatches)
         stats = dict(policy_loss=[], value_loss=[], entropy=[], kl=[], clip_frac=[])
-        if cfg.bound_coef > 0:
-            stats["bound_loss"] = []
         for _ in range(cfg.epochs):
             perm = torch.randperm(n)
             for s in range(0, n, mb):
@@ -110,21 +77,16 @@ class PPO:
                 ent = ActorCritic.entropy(log_std).mean()
                 kl = gaussian_kl(flat["mu"][idx], flat["log_std"][idx], mu, log_std).mean()
                 loss = pg + cfg.vf_coef * vl - cfg.ent_coef * ent + (self.kl_coeff * kl if self.kl_coeff > 0 else 0.0)
-                if cfg.bound_coef > 0:
-                    bl = bound_loss(mu, cfg.bound_soft)
-                    loss = loss + cfg.bound_coef * bl
-                    stats["bound_loss"].append(bl.item())
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"non-finite loss at iteration {iteration} (pg {pg.item()}, "
                                              f"value {vl.item()}, kl {kl.item()})")
                 self.opt.zero_grad()
                 loss.backward()
                 if cfg.max_grad_norm > 0:
-                    for group in self.clip_groups:
-                        nn.utils.clip_grad_norm_(group, cfg.max_grad_norm)
+                    nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 if cfg.lr_schedule == "adaptive":
-                    self.lr = adapt_lr(self.lr, kl.item(), desired_kl)
+                    self.lr = adapt_lr(self.lr, kl.item(), cfg.desired_kl)
                     for g in self.opt.param_groups:
                         g["lr"] = self.lr
                 stats["policy_loss"].append(pg.item())
@@ -133,8 +95,6 @@ class PPO:
                 stats["kl"].append(kl.item())
                 stats["clip_frac"].append(((ratio - 1).abs() > cfg.clip).float().mean().item())
         out = {k: float(np.mean(v)) for k, v in stats.items()}
-        if cfg.desired_kl_final > 0:
-            out["desired_kl"] = desired_kl
         if self.kl_coeff > 0:
             out["kl_coeff_used"] = self.kl_coeff
             self.kl_coeff = adapt_kl_coeff(self.kl_coeff, out["kl"], cfg.kl_target)

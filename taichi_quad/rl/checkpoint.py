@@ -21,11 +21,10 @@ from .config import PPOConfig
 CKPT_VERSION = 1
 # fields that may differ between a checkpoint and the run that resumes it
 # (checkpoint selection does not change the training: a run from before it, or without it, may
-# resume with it, and the other way round; the late-training schedules and the gradient clipping's
-# grouping, which keep no state, may be switched at a resume)
+# resume with it, and the other way round; the adaptive lr's KL target keeps no state, so a
+# paired continuation, experiments/continue_runs.py, may change it)
 RESUMABLE_CHANGES = {"total_steps", "resume", "progress", "checkpoint_every", "run_name", "out_dir", "select_every",
-                     "select_episodes", "desired_kl_final", "std_final", "anneal_from", "grad_clip",
-                     "torch_threads", "collect_threads"}
+                     "select_episodes", "torch_threads", "collect_threads", "desired_kl"}
 
 
 def _atomic_save(obj, path: Path) -> Path:
@@ -92,9 +91,7 @@ def save_checkpoint(path, trainer) -> Path:
     env_state = env.get_state_dict() if hasattr(env, "get_state_dict") else None
     d = dict(
         version=CKPT_VERSION, config=dataclasses.asdict(trainer.cfg), model=trainer.model.state_dict(),
-        model_avg=trainer.model_avg.state_dict() if trainer.model_avg is not None else None,
         obs_norm=trainer.norm.state_dict() if trainer.norm else None, **trainer.alg.state_dict(),
-        return_norm=trainer.return_norm_state(),
         iteration=trainer.iteration, global_step=trainer.global_step,
         rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
         env_state=env_state, obs=trainer.obs, episode_stats=trainer.ep_window, wall_s=trainer.wall_s(),
@@ -115,10 +112,8 @@ def export_policy(checkpoint, out, **meta) -> Path:
 
 
 def policy_weights(d: dict) -> dict:
-    """The networks' weights that act for a checkpoint ``d``: its moving average of the weights
-    when it kept one (``policy_avg`` > 0), else its last weights.  (An exported policy's
-    ``model`` already is that.)"""
-    return d.get("model_avg") or d["model"]
+    """The networks' weights that act for a checkpoint ``d`` (or an exported policy)."""
+    return d["model"]
 
 
 def load_checkpoint(path, cfg: Optional[PPOConfig] = None, policy_ok: bool = False) -> dict:

@@ -33,14 +33,16 @@ TAICHI_QUAD_ENV_PREFIX = "TaichiQuad"
 GROUPS = {
     "run": ("preset", "env_id", "envs", "total_steps", "seed", "arch", "torch_threads", "collect_threads", "run_name",
             "out_dir", "checkpoint_every", "resume", "progress", "select_every", "select_episodes"),
-    "env": ("reward", "target", "blind", "reward_kw", "env_kw", "gains", "course", "curriculum", "train_course_kw",
-            "train_env_kw"),
-    "algorithm": ("rollout_steps", "train_batch", "gamma", "lam", "hidden", "activation", "state_dependent_std",
-                  "init_log_std", "lr", "lr_schedule", "desired_kl", "desired_kl_final", "std_final", "anneal_from",
-                  "epochs", "minibatches", "minibatch_size", "clip", "vf_coef", "ent_coef", "kl_coeff", "kl_target",
-                  "bound_coef", "bound_soft", "vf_clip", "max_grad_norm", "grad_clip", "norm_adv", "obs_norm",
-                  "obs_clip", "reward_norm", "policy_avg"),
+    "env": ("reward", "target", "blind", "reward_kw", "env_kw", "gains", "course", "curriculum", "train_env_kw"),
+    "algorithm": ("rollout_steps", "train_batch", "gamma", "lam", "hidden", "state_dependent_std", "init_log_std", "lr",
+                  "lr_schedule", "desired_kl", "epochs", "minibatches", "minibatch_size", "clip", "vf_coef", "ent_coef",
+                  "kl_coeff", "kl_target", "vf_clip", "max_grad_norm", "norm_adv", "obs_norm", "obs_clip"),
 }
+# options that were measured and not kept (docs/decisions.md), with the value that meant "off"
+# (None: a parameter of one, any value): a checkpoint that names one at that value loads
+# without it, one that used it is refused (PPOConfig.from_dict)
+REMOVED = {"reward_norm": False, "policy_avg": 0.0, "bound_coef": 0.0, "bound_soft": None, "desired_kl_final": 0.0,
+           "std_final": 0.0, "anneal_from": None, "activation": "tanh", "grad_clip": "global", "train_course_kw": ""}
 GROUP_TITLES = {"run": "run: what to train, where, and the files it writes",
                 "env": "env: the taichi_quad env it trains and is evaluated in (taichi_quad ids only)",
                 "algorithm": "algorithm: PPO, its networks and its optimiser"}
@@ -99,8 +101,6 @@ class PPOConfig:
     """a course preset of taichi_quad.courses.COURSES ('default', 'challenging'); '' = the env id's"""
     curriculum: bool = False
     """the terrain curriculum: per-env difficulty levels, promoted on success and demoted on failure"""
-    train_course_kw: str = ""
-    """CourseConfig overrides for the training env alone, 'key=value,...'; selection and evaluation keep the course above"""
     train_env_kw: str = ""
     """env_kw overrides for the training env alone, on top of env_kw (e.g. 'model.substeps=6'); selection and evaluation keep env_kw's env"""
     # ---- algorithm: PPO, its networks and its optimiser
@@ -114,8 +114,6 @@ class PPOConfig:
     """GAE lambda"""
     hidden: Tuple[int, ...] = (128, 128)
     """hidden layer sizes of both networks ([256, 256]: 1.9x the update time, no better; docs/decisions.md)"""
-    activation: str = "tanh"
-    """hidden layers of both networks: 'tanh' (RLlib, the paper) or 'elu' (rsl_rl; measured, not kept)"""
     state_dependent_std: bool = False
     """the policy outputs its log std (RLlib) instead of a free parameter"""
     init_log_std: float = -1.0
@@ -126,12 +124,6 @@ class PPOConfig:
     """'fixed', or 'adaptive' (rsl_rl: adapted after every minibatch toward desired_kl)"""
     desired_kl: float = 0.01
     """the adaptive learning rate's KL target"""
-    desired_kl_final: float = 0.0
-    """> 0: from anneal_from on, the KL target moves linearly to this (measured, not kept)"""
-    std_final: float = 0.0
-    """> 0: from anneal_from on, the free log std is capped at a bound moving to log(std_final) (measured, not kept)"""
-    anneal_from: float = 0.5
-    """where the late anneals start, as a fraction of total_steps"""
     epochs: int = 3
     """epochs per update (5: the same learning per iteration in an update 1.4x as long; docs/decisions.md)"""
     minibatches: int = 4
@@ -148,26 +140,16 @@ class PPOConfig:
     """> 0: RLlib's KL penalty coefficient (adapted toward kl_target); 0: off"""
     kl_target: float = 0.01
     """the KL penalty's target"""
-    bound_coef: float = 0.0
-    """> 0: rl_games' bounds loss on the Gaussian's mean beyond +-bound_soft (measured, not kept)"""
-    bound_soft: float = 1.1
-    """where the bounds loss starts"""
     vf_clip: float = 0.0
     """> 0: clamp the squared value error at this (RLlib's vf_clip_param)"""
     max_grad_norm: float = 1.0
     """clip the gradient norm at this (0: off)"""
-    grad_clip: str = "global"
-    """'global': one norm over all parameters (rsl_rl); 'per_network': the policy's and the value network's each on its own (measured, not kept)"""
     norm_adv: bool = True
     """normalise advantages per minibatch"""
     obs_norm: bool = True
     """normalise observations by a running mean and std"""
     obs_clip: float = 10.0
     """clip normalised observations at +-this"""
-    reward_norm: bool = False
-    """scale the rewards PPO learns from by a running std of the discounted return (logged rewards stay raw; measured, not kept)"""
-    policy_avg: float = 0.0
-    """> 0: also keep a moving average of the weights with this decay per iteration, which evaluation and export use (measured, not kept)"""
 
     @property
     def is_taichi_quad(self) -> bool:
@@ -182,24 +164,8 @@ class PPOConfig:
         for name in ("envs", "total_steps", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1")
-        from .networks import ACTIVATIONS
-
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"activation: expected one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
-        if self.grad_clip not in ("global", "per_network"):
-            raise ValueError(f"grad_clip: 'global' or 'per_network', got {self.grad_clip!r}")
         if self.lr_schedule not in ("fixed", "adaptive"):
             raise ValueError("lr_schedule: 'fixed' or 'adaptive'")
-        if self.desired_kl_final < 0 or self.std_final < 0 or not 0.0 <= self.anneal_from < 1.0:
-            raise ValueError(f"desired_kl_final and std_final must be >= 0 (0: off) and anneal_from in [0, 1), got "
-                             f"{self.desired_kl_final}, {self.std_final}, {self.anneal_from}")
-        if self.std_final > 0 and self.state_dependent_std:
-            raise ValueError("std_final: anneals the free log-std; the state-dependent std has none")
-        if self.bound_coef < 0 or self.bound_soft <= 0:
-            raise ValueError(f"bound_coef must be >= 0 (0: off) and bound_soft > 0, got {self.bound_coef} and "
-                             f"{self.bound_soft}")
-        if not 0.0 <= self.policy_avg < 1.0:
-            raise ValueError(f"policy_avg: the average's decay per iteration must be in [0, 1), got {self.policy_avg}")
         if self.select_every < 0 or self.select_episodes < 1:
             raise ValueError(f"select_every must be >= 0 (0: off) and select_episodes >= 1, got "
                              f"{self.select_every} and {self.select_episodes}")
@@ -211,7 +177,6 @@ class PPOConfig:
             raise ValueError("gamma in (0, 1], lam in [0, 1]")
         if self.is_taichi_quad:
             self.env_config(training=True)  # raises ValueError on a bad reward, gains, reward_kw, env_kw, train_env_kw
-            # or train_course_kw
 
     @property
     def course_name(self) -> str:
@@ -224,8 +189,7 @@ class PPOConfig:
 
     def env_config(self, training: bool = False):
         """The taichi_quad :class:`~taichi_quad.envs.EnvConfig` these options describe; with
-        ``training``, the training env's (``train_env_kw`` applied on top of ``env_kw``, then
-        ``train_course_kw`` to its course)."""
+        ``training``, the training env's (``train_env_kw`` applied on top of ``env_kw``)."""
         from ..envs.config import EnvConfig
 
         env_kw = self.env_kw
@@ -238,13 +202,6 @@ class PPOConfig:
             env_kw = ",".join(t for t in (env_kw, self.train_env_kw) if t.strip())  # a later key wins
         cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
                                        reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
-        if training and self.train_course_kw.strip():
-            from ..courses import CourseConfig
-            from ..envs.config import _scalar_fields, parse_kv
-
-            # the keys env_kw's course.* accepts, applied on top of them (CourseConfig checks the values)
-            kw = parse_kv(self.train_course_kw, _scalar_fields(CourseConfig), "train_course_kw")
-            cfg = cfg.replace(course=cfg.course.replace(**kw))
         return cfg.replace(curriculum=True) if self.curriculum else cfg
 
     @property
@@ -253,7 +210,13 @@ class PPOConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PPOConfig":
-        """A config from a checkpoint's dict; keys of fields that no longer exist are dropped."""
+        """A config from a checkpoint's dict; keys of fields that no longer exist are dropped, but
+        a checkpoint that used a removed option (:data:`REMOVED`) is a ``ValueError``: without it,
+        it would not continue or evaluate as it trained."""
+        for k, off in REMOVED.items():
+            if off is not None and k in d and d[k] != off:
+                raise ValueError(f"this checkpoint trained with {k}={d[k]!r}, an option that was measured and removed "
+                                 f"(docs/decisions.md); a checkout before its removal can still use it")
         known = {f.name for f in fields(cls)}
         return cls(**{k: (tuple(v) if k == "hidden" else v) for k, v in d.items() if k in known})
 

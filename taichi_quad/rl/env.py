@@ -7,7 +7,7 @@ from .config import PPOConfig
 
 def env_kwargs(cfg: PPOConfig, training: bool = False) -> dict:
     """The taichi_quad env's constructor kwargs for this config: evaluation's, or with
-    ``training`` the training env's (``train_env_kw`` and ``train_course_kw`` applied).  ``course=None`` keeps the
+    ``training`` the training env's (``train_env_kw`` applied).  ``course=None`` keeps the
     config's course (which already holds the env id's preset and the ``course.*`` overrides)
     where the registered id would impose its own."""
     return dict(config=cfg.env_config(training=training), course=None)

@@ -30,10 +30,10 @@ VALIDATION_SEED_BASE = EVAL_SEED_BASE + 1000  # validation courses: choosing and
 
 def load_policy(path):
     """(PPOConfig, ActorCritic in eval mode, RunningNorm or None) from a checkpoint or an exported
-    policy; a checkpoint's moving average of the weights (``policy_avg``) when it has one."""
+    policy."""
     d = load_checkpoint(path, policy_ok=True)
     cfg = PPOConfig.from_dict(d["config"])
-    model = ActorCritic(OBS_DIM, ACTION_DIM, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std, cfg.activation)
+    model = ActorCritic(OBS_DIM, ACTION_DIM, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
     model.load_state_dict(policy_weights(d))
     model.eval()
     norm = None

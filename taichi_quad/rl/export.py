@@ -8,7 +8,7 @@ Interface of both files:
 * output ``action``: (batch, 8) float32 in [-1, 1], the env's action (joint targets mapped
   onto the joint limits), i.e. ``clip(mean of the Gaussian policy, -1, 1)``;
 * inside: ``clip((obs - mean) / sqrt(var + 1e-8), -clip, clip)`` with the checkpoint's running
-  statistics, then the policy MLP (tanh or ELU: the run's ``activation``), the first 8 outputs.
+  statistics, then the policy MLP (tanh), the first 8 outputs.
 
 ONNX: opset 18, one self-contained file (no external data), written by PyTorch's
 ``torch.export``-based exporter (needs ``onnx`` and ``onnxscript``: ``pip install -e .[export]``).

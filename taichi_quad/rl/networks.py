@@ -6,38 +6,32 @@ import torch
 import torch.nn as nn
 
 
-ACTIVATIONS = {"tanh": nn.Tanh, "elu": nn.ELU}  # hidden-layer activations (RLlib's default, rsl_rl's)
-
-
-def mlp(sizes, out_gain, activation: str = "tanh"):
-    """MLP with ``activation`` (tanh or elu) after every hidden layer and orthogonal init (gain
-    sqrt 2 hidden, ``out_gain`` on the output layer)."""
-    if activation not in ACTIVATIONS:
-        raise ValueError(f"activation: expected one of {sorted(ACTIVATIONS)}, got {activation!r}")
+def mlp(sizes, out_gain):
+    """MLP with tanh after every hidden layer (RLlib's default, the paper's) and orthogonal init
+    (gain sqrt 2 hidden, ``out_gain`` on the output layer)."""
     layers = []
     for i in range(len(sizes) - 1):
         lin = nn.Linear(sizes[i], sizes[i + 1])
         last = i == len(sizes) - 2
         nn.init.orthogonal_(lin.weight, out_gain if last else math.sqrt(2))
         nn.init.zeros_(lin.bias)
-        layers += [lin] if last else [lin, ACTIVATIONS[activation]()]
+        layers += [lin] if last else [lin, nn.Tanh()]
     return nn.Sequential(*layers)
 
 
-LOG_STD_MAX = 2.0  # the log std's upper clamp (the trainer lowers it late in a run with std_final)
+LOG_STD_MAX = 2.0  # the log std's upper clamp
 
 
 class ActorCritic(nn.Module):
     """Separate policy and value MLPs (RLlib's default without vf_share_layers) and a diagonal
     Gaussian policy: a free log-std, or (``state_dependent_std``) the policy's second output half."""
 
-    def __init__(self, obs_dim, act_dim, hidden=(256, 256), state_dependent_std=False, init_log_std=0.0,
-                 activation: str = "tanh"):
+    def __init__(self, obs_dim, act_dim, hidden=(256, 256), state_dependent_std=False, init_log_std=0.0):
         super().__init__()
         self.state_dependent_std = state_dependent_std
         out = 2 * act_dim if state_dependent_std else act_dim
-        self.pi = mlp([obs_dim, *hidden, out], 0.01, activation)
-        self.v = mlp([obs_dim, *hidden, 1], 1.0, activation)
+        self.pi = mlp([obs_dim, *hidden, out], 0.01)
+        self.v = mlp([obs_dim, *hidden, 1], 1.0)
         self.act_dim = act_dim
         self.log_std_max = LOG_STD_MAX
         if state_dependent_std:

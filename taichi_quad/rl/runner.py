@@ -8,7 +8,6 @@ A run folder ``runs/<name>/`` gets ``config.json`` (full config and git commit),
 normalisation uses running statistics (saved in checkpoints); truncated episodes are
 bootstrapped from V(final_obs).
 """
-import copy
 import dataclasses
 import json
 import math
@@ -23,11 +22,11 @@ import torch
 
 from ..provenance import cpu_times, git_commit, steal_fraction
 from .algorithm import PPO
-from .checkpoint import find_resumable, load_checkpoint, policy_weights, save_checkpoint
+from .checkpoint import find_resumable, load_checkpoint, save_checkpoint
 from .cli import parse_config
 from .config import PPOConfig
 from .env import make_env
-from .networks import LOG_STD_MAX, ActorCritic, RunningNorm
+from .networks import ActorCritic, RunningNorm
 from .storage import RolloutStorage
 from .threads import default_threads, torch_threads
 
@@ -69,18 +68,11 @@ class Trainer:
         self.env = make_env(cfg)
         self.obs_dim = int(np.prod(self.env.single_observation_space.shape))
         self.act_dim = int(np.prod(self.env.single_action_space.shape))
-        self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std,
-                                  cfg.activation)
+        self.model = ActorCritic(self.obs_dim, self.act_dim, cfg.hidden, cfg.state_dependent_std, cfg.init_log_std)
         self.alg = PPO(self.model, cfg)
-        # policy_avg: the moving average of the weights that evaluation and export use
-        self.model_avg = copy.deepcopy(self.model) if cfg.policy_avg > 0 else None
         self.norm = RunningNorm(self.obs_dim, cfg.obs_clip) if cfg.obs_norm else None
-        # reward_norm: running variance of each env's discounted return, and those returns
-        self.ret_norm = RunningNorm(1) if cfg.reward_norm else None
-        self.ret_acc = np.zeros(cfg.envs)
         self.iteration = 0
         self.global_step = 0
-        self._iter_progress = 0.0
         self.wall_offset = 0.0  # wall-clock seconds of the runs this one resumes
         self.ep_window = dict(returns=[], lengths=[], success=[], fell=[])
         self.selector = None
@@ -94,9 +86,8 @@ class Trainer:
 
     @property
     def policy_model(self) -> ActorCritic:
-        """The networks that act when this run's policy is evaluated or exported: the moving
-        average of the weights with ``policy_avg`` > 0, else the weights PPO trains."""
-        return self.model_avg if self.model_avg is not None else self.model
+        """The networks that act when this run's policy is evaluated or exported."""
+        return self.model
 
     @property
     def lr(self) -> float:
@@ -111,22 +102,8 @@ class Trainer:
         """How far the run is, 0 .. 1 of ``total_steps`` (the schedules' clock)."""
         return min(1.0, self.global_step / self.cfg.total_steps)
 
-    def apply_schedules(self) -> None:
-        """Set this iteration's std cap (``std_final``) from :attr:`progress`; the KL target's
-        schedule is applied inside the update."""
-        cfg = self.cfg
-        if cfg.std_final > 0:
-            from .algorithm import anneal
-
-            # no cap before anneal_from; from there the cap moves from the initial std to std_final
-            p, lo = self.progress, math.log(cfg.std_final)
-            self.model.log_std_max = (LOG_STD_MAX if p < cfg.anneal_from else
-                                      anneal(max(cfg.init_log_std, lo), lo, p, cfg.anneal_from))
-
     def _restore(self, d):
         self.model.load_state_dict(d["model"])
-        if self.model_avg is not None:
-            self.model_avg.load_state_dict(policy_weights(d))  # none saved: start at the weights
         self.alg.load_state_dict(d)
         if self.norm is not None:
             self.norm.load_state_dict(d["obs_norm"])
@@ -141,27 +118,6 @@ class Trainer:
         self.ep_window = d["episode_stats"]
         if self.selector is not None:
             self.selector.load_state_dict(d.get("selection"))
-        rn = d.get("return_norm")
-        if self.ret_norm is not None and rn is not None:
-            self.ret_norm.load_state_dict(rn["norm"])
-            self.ret_acc = rn["returns"].copy()
-
-    def return_norm_state(self):
-        """The reward normaliser's state for a checkpoint (None when ``reward_norm`` is off)."""
-        if self.ret_norm is None:
-            return None
-        return dict(norm=self.ret_norm.state_dict(), returns=self.ret_acc.copy())
-
-    def _scale_rewards(self, r, done):
-        """Rewards for the learner: ``r`` / the running std of the discounted return (Gymnasium's
-        NormalizeReward: the return is accumulated, the variance updated, then the reward divided;
-        an ended episode's return restarts at 0)."""
-        if self.ret_norm is None:
-            return r
-        self.ret_acc = self.ret_acc * self.cfg.gamma + r
-        self.ret_norm.update(self.ret_acc[:, None])
-        self.ret_acc[done] = 0.0
-        return r / np.sqrt(self.ret_norm.var[0] + 1e-8)
 
     def wall_s(self) -> float:
         """Wall-clock seconds of training so far: from this process's start (imports, Taichi
@@ -213,7 +169,7 @@ class Trainer:
             with torch.no_grad():
                 v_next = self.model.value(o_next)
             raw_rew.append(float(np.mean(r)))
-            r = self._scale_rewards(np.asarray(r, np.float64), done)
+            r = np.asarray(r, np.float64)
             buf.insert(t, obs=o, act=a, logp=logp, val=v, rew=torch.as_tensor(r, dtype=torch.float32), next_val=v_next,
                        term=torch.as_tensor(term, dtype=torch.float32), trunc=torch.as_tensor(trunc, dtype=torch.float32),
                        mu=mu, log_std=log_std)
@@ -247,17 +203,7 @@ class Trainer:
             w[k] = w[k][-200:]
 
     def update(self, buf: RolloutStorage) -> dict:
-        st = self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration, progress=self._iter_progress)
-        if self.model_avg is not None:
-            self.average_weights()
-        return st
-
-    def average_weights(self) -> None:
-        """One step of the weights' moving average: avg <- d avg + (1 - d) weights (``policy_avg`` = d)."""
-        d = self.cfg.policy_avg
-        with torch.no_grad():
-            for pa, p in zip(self.model_avg.parameters(), self.model.parameters()):
-                pa.mul_(d).add_(p, alpha=1.0 - d)
+        return self.alg.update(buf.flat(self.cfg.gamma, self.cfg.lam), self.iteration)
 
     # ------------------------------------------------------------------
     def train(self, run_dir: Path, callback=None):
@@ -304,8 +250,6 @@ class Trainer:
             while self.iteration < n_iter and not interrupted["flag"]:
                 t0 = time.perf_counter()
                 c0 = cpu_times()
-                self._iter_progress = self.progress  # the schedules' clock for this whole iteration
-                self.apply_schedules()
                 buf, terms = self.collect()
                 t1 = time.perf_counter()
                 st = self.update(buf)
@@ -321,7 +265,6 @@ class Trainer:
                          collect_s=t1 - t0, update_s=t2 - t1, steps_per_s=per_iter / (t2 - t0),
                          cpu_steal=steal_fraction(c0),
                          lr=self.lr, kl_coeff=self.kl_coeff,
-                         **({"log_std_max": self.model.log_std_max} if cfg.std_final > 0 else {}),
                          episode_return=float(np.mean(w["returns"])) if w["returns"] else None,
                          episode_length=float(np.mean(w["lengths"])) if w["lengths"] else None,
                          success_rate=float(np.mean(w["success"])) if w["success"] else None,
