@@ -48,6 +48,13 @@ class CourseConfig:
     # config's own ranges are level 1.  None: the same as level 1.
     easy_gap_width: Optional[tuple] = None
     easy_stump_height: Optional[tuple] = None
+    # a course family's difficulty d (None: draw from the ranges above, as the default and
+    # challenging presets do): gap widths and stump heights are drawn from easy + d (hard -
+    # easy), the easy_* ranges at d = 0 and gap_width / stump_height at d = 1, extrapolated
+    # beyond 1 (ranges_at_difficulty); the curriculum's levels then run from 0 to d
+    difficulty: Optional[float] = None
+    # m: each obstacle's centre moves by a uniform draw in [-spacing_jitter, +spacing_jitter]
+    spacing_jitter: float = 0.0
 
     def __post_init__(self):
         for name in ("gap_width", "stump_height", "stump_width", "easy_gap_width", "easy_stump_height"):
@@ -62,6 +69,27 @@ class CourseConfig:
             raise ValueError(f"p_gap: must be in [0, 1], got {self.p_gap!r}")
         if not isinstance(self.n_obstacles, int) or self.n_obstacles < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {self.n_obstacles!r}")
+        if self.difficulty is not None:
+            d = self.difficulty
+            if isinstance(d, bool) or not isinstance(d, (int, float, np.number)) or not (np.isfinite(d) and d >= 0):
+                raise ValueError(f"difficulty: must be a finite number >= 0 (or None), got {d!r}")
+            self.difficulty = float(d)
+        j = self.spacing_jitter
+        if isinstance(j, bool) or not isinstance(j, (int, float, np.number)) or not (np.isfinite(j) and j >= 0):
+            raise ValueError(f"spacing_jitter: must be a finite number >= 0, got {j!r}")
+        self.spacing_jitter = float(j)
+        if self.n_obstacles >= 2:
+            # every obstacle is levelled over its width + flat_margin on each side: the widest
+            # two, each moved toward the other by the jitter, must still leave ground between
+            spacing = (self.last_obstacle - self.first_obstacle) / (self.n_obstacles - 1)
+            (_g0, g1), _s = self.ranges_at_difficulty(1.0 if self.difficulty is None else self.difficulty) \
+                if self.difficulty is not None else (self.gap_width, self.stump_height)
+            widest = max(g1, self.stump_width[1]) + 2 * self.flat_margin
+            if spacing - 2 * self.spacing_jitter - widest <= 0:
+                raise ValueError(
+                    f"these ranges leave no ground between obstacles: {self.n_obstacles} obstacles "
+                    f"{spacing:.1f} m apart, each up to {widest:.1f} m with its flat margins, moved up to "
+                    f"{self.spacing_jitter:.1f} m (fewer obstacles, narrower gaps or less jitter)")
 
     def replace(self, **changes) -> "CourseConfig":
         return dataclasses.replace(self, **changes)
@@ -73,6 +101,16 @@ class CourseConfig:
         for hard, easy in ((self.gap_width, self.easy_gap_width), (self.stump_height, self.easy_stump_height)):
             easy = hard if easy is None else easy
             out.append((easy[0] + level * (hard[0] - easy[0]), easy[1] + level * (hard[1] - easy[1])))
+        return out
+
+    def ranges_at_difficulty(self, d):
+        """(gap_width lo, hi), (stump_height lo, hi) at difficulty ``d`` (a number or array >= 0):
+        easy + d (hard - easy), extrapolated beyond d = 1 (each bound kept >= 0.05 m)."""
+        d = np.asarray(d, dtype=np.float64)
+        out = []
+        for hard, easy in ((self.gap_width, self.easy_gap_width), (self.stump_height, self.easy_stump_height)):
+            easy = hard if easy is None else easy
+            out.append(tuple(np.maximum(0.05, e + d * (h - e)) for e, h in zip(easy, hard)))
         return out
 
     @property
@@ -109,7 +147,12 @@ def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = Cours
     centres = cfg.obstacle_centres
     k = len(centres)
     is_gap = rng.uniform(size=(n, k)) < cfg.p_gap
-    if level is None:
+    if cfg.difficulty is not None:  # a course family: the level scales its difficulty
+        d = cfg.difficulty * (1.0 if level is None else np.clip(np.broadcast_to(level, (n,)), 0.0, 1.0))
+        (g0, g1), (s0, s1) = cfg.ranges_at_difficulty(np.broadcast_to(d, (n,))[:, None])
+        gw = g0 + (g1 - g0) * rng.uniform(size=(n, k))
+        sh = s0 + (s1 - s0) * rng.uniform(size=(n, k))
+    elif level is None:
         gw = rng.uniform(*cfg.gap_width, size=(n, k))
         sh = rng.uniform(*cfg.stump_height, size=(n, k))
     else:
@@ -117,23 +160,29 @@ def generate_courses(n: int, rng: np.random.Generator, cfg: CourseConfig = Cours
         gw = g0 + (g1 - g0) * rng.uniform(size=(n, k))
         sh = s0 + (s1 - s0) * rng.uniform(size=(n, k))
     sw = rng.uniform(*cfg.stump_width, size=(n, k))
+    # each env's obstacle centres (n, k): the preset's, moved by the jitter (no draw without one)
+    at = np.broadcast_to(centres, (n, k)).astype(np.float64)
+    if cfg.spacing_jitter > 0:
+        at = at + rng.uniform(-cfg.spacing_jitter, cfg.spacing_jitter, size=(n, k))
+    rows = np.arange(n)
     boxes = np.zeros((n, max(k, 1), 4))
     gaps = np.zeros((n, max(k, 1), 3))
     n_boxes = np.zeros(n, dtype=np.int32)
     n_gaps = np.zeros(n, dtype=np.int32)
-    for j, c in enumerate(centres):
+    for j in range(k):
+        c = at[:, j]
         half = np.where(is_gap[:, j], gw[:, j], sw[:, j]) / 2
         # level the ground around the obstacle so its size means what it says
         lo, hi = c - half - cfg.flat_margin, c + half + cfg.flat_margin
         sel = (xs >= lo[:, None]) & (xs <= hi[:, None])
         ic = np.clip(np.searchsorted(xs, c), 0, ns - 1)
-        level = heights[:, ic].copy()
+        level = heights[rows, ic].copy()
         heights = np.where(sel, level[:, None], heights)
         g = np.nonzero(is_gap[:, j])[0]
-        gaps[g, n_gaps[g]] = np.stack([c - half[g], c + half[g], level[g] - cfg.gap_depth], -1)
+        gaps[g, n_gaps[g]] = np.stack([c[g] - half[g], c[g] + half[g], level[g] - cfg.gap_depth], -1)
         n_gaps[g] += 1
         b = np.nonzero(~is_gap[:, j])[0]
-        boxes[b, n_boxes[b]] = np.stack([c - half[b], c + half[b], level[b] - 2.0, level[b] + sh[b, j]], -1)
+        boxes[b, n_boxes[b]] = np.stack([c[b] - half[b], c[b] + half[b], level[b] - 2.0, level[b] + sh[b, j]], -1)
         n_boxes[b] += 1
     return TerrainBatch(
         heights=heights, x0=np.full(n, -cfg.lead), dx=np.full(n, cfg.dx), boxes=boxes, n_boxes=n_boxes,
@@ -192,6 +241,12 @@ COURSES = {
     "default": CourseConfig(),
     "challenging": CourseConfig(gap_width=(3.0, 7.0), stump_height=(1.5, 3.0), easy_gap_width=(1.5, 4.0),
                                 easy_stump_height=(0.5, 2.0)),
+    # a family with one difficulty knob (course.difficulty, default 1; docs/challenging.md,
+    # "The vision course"): at d = 0 the default course's sizes, at d = 1 gaps up to beyond the
+    # hip spacing (8.1 m) and stumps up to above the body's underside (4.7 m), d > 1
+    # extrapolated; 4 obstacles, 20 m apart, each moved up to 1.5 m
+    "vision": CourseConfig(difficulty=1.0, easy_gap_width=(1.5, 4.0), easy_stump_height=(0.5, 2.0),
+                           gap_width=(5.0, 9.0), stump_height=(2.5, 5.0), n_obstacles=4, spacing_jitter=1.5),
 }
 
 

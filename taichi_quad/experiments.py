@@ -55,6 +55,16 @@ EXPERIMENTS = {
                          "--reward drs --course challenging --reward-kw qdd=substep", None, None),
     "hard_drs_torque3": ("DRS, challenging, torque penalty x3",
                          "--reward drs --course challenging --reward-kw torque_scale=3", None, None),
+    # the vision benchmark (docs/challenging.md, "The vision course"): one reward, three
+    # observations, the current trainer (the 'parallel' preset), on the vision course at d = 1
+    "vision_seeing": ("progress reward, LiDAR, vision course",
+                      "--preset parallel --reward baseline --course vision --total-steps 8000000", None, None),
+    "vision_blind": ("progress reward, blind, vision course",
+                     "--preset parallel --reward baseline --course vision --blind true --total-steps 8000000",
+                     None, None),
+    "vision_privileged": ("progress reward, privileged heights, vision course",
+                          "--preset parallel --reward baseline --course vision --env-kw privileged=true "
+                          "--total-steps 8000000", None, None),
 }
 
 

@@ -202,6 +202,31 @@ class TerrainBatch:
         )
 
 
+def surface_heights(batch: TerrainBatch, x, rows=None) -> np.ndarray:
+    """The height of the terrain's top surface at ``x`` ((m, k) world x, m) for the ``rows``
+    (m indices, default all) of ``batch``: the heightfield's, a gap's floor where ``x`` is over a
+    gap, and a box's top where ``x`` is over a box (NumPy, vectorised)."""
+    rows = np.arange(batch.n) if rows is None else np.asarray(rows)
+    x = np.asarray(x, dtype=np.float64)
+    h = batch.heights[rows]
+    ns = h.shape[1]
+    x0, dx = batch.x0[rows][:, None], batch.dx[rows][:, None]
+    u = (x - x0) / dx
+    i = np.clip(np.floor(u), 0, ns - 2).astype(np.int64)
+    t = np.clip(u - i, 0.0, 1.0)
+    r = np.arange(len(rows))[:, None]
+    y = h[r, i] + t * (h[r, i + 1] - h[r, i])
+    for g in range(batch.gaps.shape[1]):
+        gx0, gx1, floor = (batch.gaps[rows, g, c][:, None] for c in range(3))
+        over = (g < batch.n_gaps[rows])[:, None] & (x >= gx0) & (x <= gx1)
+        y = np.where(over, np.minimum(y, floor), y)
+    for b in range(batch.boxes.shape[1]):
+        bx0, bx1, _bottom, top = (batch.boxes[rows, b, c][:, None] for c in range(4))
+        over = (b < batch.n_boxes[rows])[:, None] & (x >= bx0) & (x <= bx1)
+        y = np.where(over, np.maximum(y, top), y)
+    return y
+
+
 def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
     """For each sample i of each row, the highest solid point within x_i +- (halfwidth + dx):
     heightfield samples and box tops (gaps only remove material).  Shapes (n, n_samples)."""

@@ -203,3 +203,75 @@ def test_course_keys_parse_with_ranges_and_bad_ones_are_clear_errors(tmp_path):
     r = subprocess.run([sys.executable, str(root / "rl" / "evaluate.py"), str(root / "policies" / "drs.pt"),
                         "--course-kw", "gap_width=7"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 2 and "gap_width takes a range" in r.stderr
+
+
+# ---------------------------------------------------------------- the vision course family
+def test_vision_course_ranges_follow_the_difficulty_and_extrapolate():
+    from taichi_quad.courses import COURSES
+
+    fam = COURSES["vision"]
+    assert fam.difficulty == 1.0 and fam.n_obstacles == 4
+    for d in (0.0, 0.5, 1.0, 1.2):
+        cfg = course_config("vision", difficulty=d)
+        (g0, g1), (s0, s1) = cfg.ranges_at_difficulty(d)
+        assert (g0, g1) == pytest.approx((1.5 + d * 3.5, 4.0 + d * 5.0))  # easy + d (hard - easy)
+        assert (s0, s1) == pytest.approx((0.5 + d * 2.0, 2.0 + d * 3.0))
+        b = generate_courses(400, np.random.default_rng(int(10 * d)), cfg)
+        m = np.arange(b.gaps.shape[1])[None] < b.n_gaps[:, None]
+        w = (b.gaps[..., 1] - b.gaps[..., 0])[m]
+        assert g0 - 1e-9 <= w.min() and w.max() <= g1 + 1e-9 and w.max() - w.min() > 0.7 * (g1 - g0)
+        mb = np.arange(b.boxes.shape[1])[None] < b.n_boxes[:, None]
+        centre = 0.5 * (b.boxes[..., 0] + b.boxes[..., 1])
+        xs = -cfg.lead + cfg.dx * np.arange(cfg.n_samples)
+        ground = np.array([b.heights[i, np.searchsorted(xs, centre[i, k])] for i, k in zip(*np.nonzero(mb))])
+        sh = b.boxes[..., 3][mb] - ground
+        assert s0 - 0.05 <= sh.min() and sh.max() <= s1 + 0.05
+    # d = 0 is the default course's sizes; the curriculum's levels run from 0 to d
+    assert course_config("vision", difficulty=0.0).ranges_at_difficulty(0.0)[0] == pytest.approx(tq.CourseConfig().gap_width)
+    lo = generate_courses(300, np.random.default_rng(3), fam, level=0.0)
+    m = np.arange(lo.gaps.shape[1])[None] < lo.n_gaps[:, None]
+    assert (lo.gaps[..., 1] - lo.gaps[..., 0])[m].max() <= 4.0 + 1e-9
+
+
+def test_vision_course_spacing_is_jittered_within_its_limits_and_leaves_ground():
+    cfg = course_config("vision")
+    b = generate_courses(300, np.random.default_rng(7), cfg)
+    edges = []
+    for i in range(b.n):
+        obs = sorted([tuple(b.gaps[i, g, :2]) for g in range(b.n_gaps[i])] +
+                     [tuple(b.boxes[i, k, :2]) for k in range(b.n_boxes[i])])
+        centres = np.array([0.5 * (a + c) for a, c in obs])
+        assert np.all(np.abs(centres - cfg.obstacle_centres) <= cfg.spacing_jitter + 1e-9)
+        edges += [obs[j + 1][0] - obs[j][1] for j in range(len(obs) - 1)]
+    assert min(edges) > 2 * cfg.flat_margin  # level ground between every two obstacles
+    offsets = np.concatenate([0.5 * (b.gaps[:, 0, 0] + b.gaps[:, 0, 1])[b.n_gaps > 0]])
+    assert np.std(offsets) > 0.3  # the centres do move
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(difficulty=-0.1), "difficulty"), (dict(difficulty=float("nan")), "difficulty"),
+    (dict(difficulty=float("inf")), "difficulty"), (dict(difficulty=True), "difficulty"),
+    (dict(spacing_jitter=-1.0), "spacing_jitter"), (dict(spacing_jitter=float("nan")), "spacing_jitter"),
+    (dict(difficulty=3.0), "no ground between obstacles"), (dict(spacing_jitter=4.0), "no ground between obstacles"),
+    (dict(n_obstacles=6), "no ground between obstacles"),
+])
+def test_vision_course_bad_values_are_clear_errors(kw, match):
+    with pytest.raises(ValueError, match=match):
+        course_config("vision", **kw)
+
+
+def test_vision_course_has_its_own_env_ids():
+    assert tq.envs.env_kwargs("TaichiQuadVision-v0") == dict(rough=True, course="vision")
+    assert tq.envs.env_kwargs("TaichiQuadVisionFlat-v0") == dict(rough=False, course="vision")
+
+
+def test_surface_heights_of_a_heightfield_a_box_and_a_gap():
+    from taichi_quad.terrain import TerrainBatch, surface_heights
+
+    t = tq.Terrain(heights=np.linspace(0.0, 2.0, 21), x0=0.0, dx=1.0, boxes=[[5.0, 7.0, -2.0, 4.0]], gaps=[[12.0, 14.0, -8.0]])
+    b = TerrainBatch.stack([t, t])
+    x = np.array([[1.0, 2.5, 6.0, 9.0, 13.0, 30.0], [0.0, 5.0, 7.0, 12.0, 14.0, 15.0]])
+    y = surface_heights(b, x)
+    assert y[0] == pytest.approx([0.1, 0.25, 4.0, 0.9, -8.0, 2.0])  # slope, box top, gap floor, beyond: last
+    assert y[1] == pytest.approx([0.0, 4.0, 4.0, -8.0, -8.0, 1.5])
+    assert surface_heights(b, x[1:], rows=[1]) == pytest.approx(y[1:])

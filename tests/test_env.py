@@ -431,3 +431,28 @@ def test_single_env_api_and_render():
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 5  # sky, ground, body, legs, rays
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3, np.float32))
+
+
+def test_privileged_observation_is_the_terrain_height_ahead():
+    from taichi_quad.envs.layout import PRIVILEGED_AHEAD
+
+    with pytest.raises(ValueError, match="blind and privileged"):
+        tq.envs.EnvConfig(blind=True, privileged=True)
+    cfg = tq.envs.EnvConfig(privileged=True)
+    env = tq.QuadVecEnv(num_envs=2, config=cfg, autoreset=False)
+    env.reset(seed=0)
+    lc = cfg.lidar
+    q = env.state()["q"]
+    front = q[0, 0] + lc.origin[0]
+    # flat ground, a 3 m box 4-7 m ahead of the front face, a gap 12-15 m ahead with its floor at -8 m
+    t = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Box(front + 4.0, front + 7.0, -2.0, 3.0),
+                                    tq.Gap(front + 12.0, front + 15.0, -8.0)])
+    env.set_course(t, [0])
+    obs, *_ = env.step(np.tile(env.stance_action, (2, 1)).astype(np.float32))
+    q = env.state()["q"]
+    ahead = q[0, 0] + lc.origin[0] + PRIVILEGED_AHEAD - front  # where the points are now, from the old front
+    want = np.where((ahead >= 4.0) & (ahead <= 7.0), 3.0, np.where((ahead >= 12.0) & (ahead <= 15.0), -8.0, 0.0))
+    got = obs[0, OBS_LAYOUT["lidar"]]
+    assert got == pytest.approx(np.clip((q[0, 1] - want) / lc.max_range, 0, 1), abs=1e-5)
+    assert len(np.unique(np.round(got, 4))) == 3  # ground, box top, gap floor all seen
+    assert not np.allclose(got, env.state()["lidar"][0])  # not the LiDAR's reading

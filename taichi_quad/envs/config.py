@@ -28,6 +28,9 @@ class EnvConfig:
     start_x: float = 6.0  # m, body centre at reset
     init_force: float = 50.0  # N, bound of the random horizontal push in the first step
     blind: bool = False  # zero the LiDAR part of the observation
+    # the LiDAR part of the observation holds the terrain's height instead, sampled at fixed
+    # points ahead (PRIVILEGED_AHEAD): an upper bound on what sight can give (an "oracle")
+    privileged: bool = False
     pool_size: int = 256  # courses generated per batch for resets
     obs_clip: float = 1.0e4  # |obs| bound (a last guard; blow-ups are reset before this)
     # terrain curriculum (legged_gym style): each env has a difficulty level 0 .. levels - 1 and
@@ -44,6 +47,8 @@ class EnvConfig:
             raise ValueError("lidar.n_rays: the 44-D observation layout has 20 rays")
         if not (self.init_force >= 0 and np.isfinite(self.init_force)):
             raise ValueError("init_force: must be a finite number >= 0")
+        if self.blind and self.privileged:
+            raise ValueError("blind and privileged: the observation's terrain part is either zeroed or privileged")
         if not isinstance(self.curriculum_levels, int) or self.curriculum_levels < 2:
             raise ValueError(f"curriculum_levels: must be an integer >= 2, got {self.curriculum_levels!r}")
 

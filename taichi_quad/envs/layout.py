@@ -56,3 +56,7 @@ def targets_to_action(targets, lower, upper) -> np.ndarray:
     """The inverse of :func:`action_to_targets`."""
     lower, upper = np.asarray(lower), np.asarray(upper)
     return 2 * (np.asarray(targets) - lower) / (upper - lower) - 1
+
+# m ahead of the body's front face (the LiDAR's origin): where a privileged observation
+# (EnvConfig.privileged) samples the terrain's height, one point per LiDAR slot
+PRIVILEGED_AHEAD = np.linspace(1.0, 20.0, 20)

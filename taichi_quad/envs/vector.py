@@ -50,9 +50,9 @@ from gymnasium.vector.utils import batch_space
 
 from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, N_Q
 from ..courses import CoursePool
-from ..terrain import Terrain, TerrainBatch
+from ..terrain import Terrain, TerrainBatch, surface_heights
 from .config import EnvConfig, with_overrides
-from .layout import OBS_DIM, OBS_LAYOUT, action_to_targets, obs_index, targets_to_action
+from .layout import OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, action_to_targets, obs_index, targets_to_action
 from .render import Renderer
 from .rewards import reward_terms, total
 
@@ -332,12 +332,26 @@ class QuadVecEnv(VectorEnv):
         obs[rows, _JOINTS.start:_JOINTS.stop:2] = q[:, 3:]  # angle, velocity interleaved per joint
         obs[rows, _JOINTS.start + 1:_JOINTS.stop:2] = qd[:, 3:]
         obs[rows, OBS_LAYOUT["contacts"]] = self._feet[rows]
-        obs[rows, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
+        if self.config.privileged:
+            obs[rows, OBS_LAYOUT["lidar"]] = self.privileged_scan(rows)
+        else:
+            obs[rows, OBS_LAYOUT["lidar"]] = 0.0 if self.config.blind else lidar
         self._last_lidar[rows] = lidar
         np.clip(obs[rows], -self.config.obs_clip, self.config.obs_clip, out=obs[rows])
         if not np.all(np.isfinite(obs[rows])):  # cannot happen: blow-ups are reset before this
             raise RuntimeError("non-finite observation")
         return obs
+
+    def privileged_scan(self, rows=slice(None)) -> np.ndarray:
+        """(m, 20) in [0, 1]: the height of the terrain's surface below the LiDAR's origin height
+        at the points ``PRIVILEGED_AHEAD`` ahead of the body's front face, level in the world
+        frame, divided by the LiDAR's range (what ``EnvConfig.privileged`` observes)."""
+        ids = np.arange(self.num_envs)[rows]
+        q = self._q[ids]
+        lc = self.config.lidar
+        x = q[:, :1] + lc.origin[0] + PRIVILEGED_AHEAD[None, :]
+        y = surface_heights(self._terrain, x, ids)
+        return np.clip((q[:, 1:2] - y) / lc.max_range, 0.0, 1.0).astype(np.float32)
 
     def step(self, actions):
         if not self._ready:
