@@ -138,12 +138,19 @@ def _train_and_evaluate(config, argv, run_dir, trial_dir, attempts):
     ev = dict(checkpoint=str(last), seed_base=int(config.get("eval_seed_base")))
     n_ep = int(config.get("eval_episodes", 500))
     ev.update(run_terrains(trainer.cfg, trainer.policy_model, trainer.norm, n_ep, ev["seed_base"]))
-    (trial_dir / "eval.json").write_text(json.dumps(ev, indent=1))
     final = dict(done_training=1, iteration=trainer.iteration, global_step=trainer.global_step,
                  train_wall_s=trainer.wall_s(), trial_wall_s=time.time() - t_start)
     for terrain in ("rough", "flat"):
         for k in EVAL_KEYS:
             final[f"eval_{terrain}_{k}"] = float(ev[terrain][k])
+    levels = [float(d) for d in config.get("eval_levels") or []]
+    if levels:
+        ev["levels"] = evaluate_levels(trainer.cfg, trainer.policy_model, trainer.norm, n_ep, ev["seed_base"], levels)
+        for key, res in ev["levels"].items():
+            for terrain in ("rough", "flat"):
+                for k in EVAL_KEYS:
+                    final[f"eval_d{key}_{terrain}_{k}"] = float(res[terrain][k])
+    (trial_dir / "eval.json").write_text(json.dumps(ev, indent=1))
     write_curve(trial_dir / "metrics.jsonl", trial_dir / CURVE)
     write_trial_record(trial_dir, config, final, None)
     _report(final, (last, run_dir / "metrics.jsonl", attempts, trial_dir / "eval.json"))
@@ -156,6 +163,24 @@ def _kept_result(metrics: dict) -> dict:
     return {k: v for k, v in (metrics or {}).items() if k in keep or k.startswith("eval_")}
 
 
+def evaluate_levels(cfg, model, norm, episodes: int, seed_base: int, levels) -> dict:
+    """{level_key(d): run_terrains result} of a policy on its own course family at each
+    difficulty d of ``levels`` (``course.difficulty = d``), on the same course seeds."""
+    from .courses import course_config
+    from .rl.evaluate import run_terrains
+
+    out = {}
+    for d in levels:
+        course = course_config(cfg.env_config().course, difficulty=float(d))
+        out[level_key(d)] = run_terrains(cfg, model, norm, episodes, seed_base, course=course)
+    return out
+
+
+def level_key(d: float) -> str:
+    """The name of difficulty ``d`` in result keys: ``eval_d<key>_rough_success_rate``."""
+    return f"{float(d):g}"
+
+
 def write_trial_record(trial_dir, config, metrics, error, machine=None) -> None:
     """``trial.json`` of a trial folder: its config (None if it never started), its last reported
     result (the keys a summary reads), its error (the text, or None) and the machine it ran on
@@ -166,7 +191,7 @@ def write_trial_record(trial_dir, config, metrics, error, machine=None) -> None:
     if machine is None and rec_path.is_file():
         machine = json.loads(rec_path.read_text()).get("machine")
     config = None if not config else {k: config[k] for k in ("name", "seed", "total_steps", "extra", "eval_episodes",
-                                                             "eval_seed_base") if k in config}
+                                                             "eval_seed_base", "eval_levels") if k in config}
     rec = dict(config=config, metrics=_kept_result(metrics), error=None if error is None else str(error),
                machine=machine or this_machine())
     rec_path.write_text(json.dumps(rec, indent=1) + "\n")
@@ -305,7 +330,7 @@ def _line_callback():
 
 def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, total_steps=None, extra=(),
               eval_episodes: int = 500, eval_seed_base=None, address=None, fail=None, max_failures: int = 1,
-              verbose: int = 1) -> dict:
+              verbose: int = 1, eval_levels=()) -> dict:
     """Run (or resume) the sweep ``names`` x ``seeds``; returns the summary (also written to
     ``<storage>/<sweep_name>/summary.{json,md}``).  ``fail``: {experiment name: iteration} makes
     those trials raise (to exercise retries)."""
@@ -334,7 +359,7 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
     space = dict(name=tune.grid_search(list(names)), seed=tune.grid_search([int(s) for s in seeds]),
                  cpus=int(cpus_per_trial), total_steps=total_steps, extra=list(extra), eval_episodes=int(eval_episodes),
                  eval_seed_base=int(EVAL_SEED_BASE if eval_seed_base is None else eval_seed_base),
-                 fail_map=fail, prior=prior)
+                 fail_map=fail, prior=prior, eval_levels=[float(d) for d in eval_levels])
     trainable = tune.with_resources(trial, {"cpu": int(cpus_per_trial)})
     if restorable:
         print(f"[sweep] resuming {path} (finished trials are kept; failed ones are not rerun)", flush=True)
@@ -445,6 +470,19 @@ def summarise(grid, sweep_name: str) -> dict:
         for k in ("global_step", "train_wall_s"):
             m, h, n = t_interval([t[k] for t in row["trials"]])
             out[k] = dict(mean=m, ci95=h, n=n)
+        # success and falls at each evaluated difficulty, over the seeds that have it
+        keys = sorted({k.split("_")[1][1:] for t in row["trials"] for k in t if re.match(r"eval_d[^_]+_rough_", k)},
+                      key=float)
+        if keys:
+            out["levels"] = {}
+            for d in keys:
+                lv = {}
+                for terrain in ("rough", "flat"):
+                    for k in EVAL_KEYS:
+                        xs = [t[f"eval_d{d}_{terrain}_{k}"] for t in row["trials"] if f"eval_d{d}_{terrain}_{k}" in t]
+                        m, h, n = t_interval(xs)
+                        lv[f"{terrain}_{k}"] = dict(mean=m, ci95=h, n=n)
+                out["levels"][d] = lv
         rows[name] = out
     complete = not any(r["unfinished"] for r in rows.values())
     out = dict(provenance(), sweep=sweep_name, interval="two-sided 95 % Student t over training seeds",
@@ -499,7 +537,24 @@ def markdown(summary: dict) -> str:
         lines.append(f"| {r['label']} (`{name}`) | {len(r['seeds'])}{status_note(r)} | {pct(r['rough_success_rate'])} | "
                      f"{pct(r['rough_fall_rate'])} | {pct(r['flat_success_rate'])} | {pct(r['flat_fall_rate'])} | "
                      f"{speed} | {steps} | {minutes} |")
+    lines += levels_markdown(summary)
     return "\n".join(lines) + "\n"
+
+
+def levels_markdown(summary: dict) -> list:
+    """The per-difficulty table of a summary whose trials were evaluated at ``--eval-levels``
+    (rough success, then falls, mean ± t half-width per level), as lines; [] without levels."""
+    keys = sorted({d for r in summary["rows"].values() for d in (r.get("levels") or {})}, key=float)
+    if not keys:
+        return []
+    lines = ["", "Success against difficulty (rough courses; success % / falls %):", "",
+             "| experiment | " + " | ".join(f"d = {d}" for d in keys) + " |", "|---|" + "---:|" * len(keys)]
+    for name, r in summary["rows"].items():
+        lv = r.get("levels") or {}
+        cells = [f"{pct(lv[d]['rough_success_rate'])} / {pct(lv[d]['rough_fall_rate'])}" if d in lv else "-"
+                 for d in keys]
+        lines.append(f"| {r['label']} (`{name}`) | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main(argv=None):
@@ -515,7 +570,9 @@ def main(argv=None):
                                                     "default: RAY_ADDRESS, else an embedded local cluster")
     ap.add_argument("--cpus-per-trial", type=int, default=2)
     ap.add_argument("--total-steps", type=int, default=None, help="override every experiment's training length")
-    ap.add_argument("--eval-episodes", type=int, default=500, help="test courses per terrain per trial")
+    ap.add_argument("--eval-episodes", type=int, default=500, help="test courses per terrain per trial (and per level)")
+    ap.add_argument("--eval-levels", type=float, nargs="*", default=[],
+                    help="also evaluate every trial on its course family at these difficulties (e.g. 0 0.2 ... 1.2)")
     ap.add_argument("--ppo", default="", help="more rl/ppo.py flags for every trial, e.g. '--envs 64'")
     ap.add_argument("--course", default="", help="train and evaluate every trial on this course preset "
                                                  "(default, challenging) instead of its experiment's own")
@@ -551,8 +608,11 @@ def main(argv=None):
 
             course_config(args.course)  # a clear error for an unknown preset
             extra += ["--course", args.course]
+        bad = [d for d in args.eval_levels if not (math.isfinite(d) and d >= 0)]
+        if bad:
+            raise ValueError(f"--eval-levels: difficulties must be finite and >= 0, got {bad}")
         s = run_sweep(names, args.seeds, args.name, args.storage, args.cpus_per_trial, args.total_steps,
-                      extra, args.eval_episodes, address=args.address)
+                      extra, args.eval_episodes, address=args.address, eval_levels=args.eval_levels)
     except ValueError as exc:
         ap.error(str(exc))
     print(markdown(s))

@@ -117,3 +117,41 @@ def test_t_interval_and_table_rows():
     md = markdown(dict(sweep="s", interval="t", machine="m", commit="c",
                        rows={"a": dict(label="A", seeds=[], failed=[], global_step=empty, train_wall_s=empty, **row)}))
     assert "| A (`a`) | 0 | - |" in md
+
+
+def test_levels_are_summarised_per_difficulty_and_tabled():
+    from types import SimpleNamespace as R
+
+    def done(seed, s0, s1):
+        m = dict(done_training=1, iteration=9, global_step=900, train_wall_s=60.0, eval_rough_success_rate=0.9,
+                 eval_flat_success_rate=0.8, eval_rough_fall_rate=0.1, eval_flat_fall_rate=0.0,
+                 eval_rough_mean_speed=3.0, eval_flat_mean_speed=3.1)
+        for d, sr in (("0", s0), ("1.2", s1)):
+            for t in ("rough", "flat"):
+                m |= {f"eval_d{d}_{t}_success_rate": sr, f"eval_d{d}_{t}_fall_rate": 1 - sr, f"eval_d{d}_{t}_mean_speed": 3.0}
+        return R(config=dict(name="vision_seeing", seed=seed), metrics=m, error=None, path=f"/x/t{seed}")
+
+    s = summarise([done(0, 1.0, 0.4), done(1, 0.9, 0.2), done(2, 0.95, 0.3)], "levels")
+    lv = s["rows"]["vision_seeing"]["levels"]
+    assert list(lv) == ["0", "1.2"] and lv["1.2"]["rough_success_rate"]["mean"] == pytest.approx(0.3)
+    assert lv["1.2"]["rough_success_rate"]["ci95"] == pytest.approx(4.303 * 0.1 / 3 ** 0.5)
+    md = markdown(s)
+    assert "| d = 0 | d = 1.2 |" in md and "30.0 ± 24.8 / 70.0 ± 24.8" in md
+    with pytest.raises(SystemExit):
+        from taichi_quad.sweep import main
+        main(["vision_seeing", "--eval-levels", "-1", "--name", "x", "--storage", "/tmp/unused_levels"])
+
+
+def test_a_policy_is_evaluated_at_each_difficulty_of_its_course_family():
+    import taichi_quad as tq
+    from taichi_quad.rl.config import PPOConfig
+    from taichi_quad.rl.networks import ActorCritic
+    from taichi_quad.sweep import evaluate_levels
+
+    tq.init("cpu")
+    cfg = PPOConfig(course="vision", reward="baseline", hidden=(8, 8))
+    model = ActorCritic(44, 8, (8, 8), False, -1.0)
+    out = evaluate_levels(cfg, model, None, 3, 1 << 20, [0.0, 1.2])
+    assert list(out) == ["0", "1.2"] and all(out[d]["rough"]["episodes"] == 3 for d in out)
+    # the levels draw different obstacles on the same seeds
+    assert out["0"]["rough"]["mean_progress"] != out["1.2"]["rough"]["mean_progress"]
