@@ -2,6 +2,7 @@
 built-in policy and a short horizon writing images of the expected size."""
 import csv
 import os
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -126,3 +127,33 @@ def test_video_headless(tmp_path):
     frames = imageio.mimread(str(gif))
     assert len(frames) >= 5 and frames[0].shape[:2] == (200, 300)
     assert mp4.stat().st_size > 5_000
+
+
+def test_plot_levels_draws_a_band_per_experiment(tmp_path):
+    from taichi_quad.sweep import summarise
+    from types import SimpleNamespace as R
+
+    def trial(name, seed, rates):
+        m = dict(done_training=1, iteration=1, global_step=1, train_wall_s=1.0)
+        for t in ("rough", "flat"):
+            m |= {f"eval_{t}_{k}": 0.5 for k in ("success_rate", "fall_rate", "mean_speed")}
+            for d, sr in rates.items():
+                m |= {f"eval_d{d}_{t}_success_rate": sr + 0.01 * seed, f"eval_d{d}_{t}_fall_rate": 1 - sr,
+                      f"eval_d{d}_{t}_mean_speed": 5.0}
+        return R(config=dict(name=name, seed=seed), metrics=m, error=None, path=f"/x/{name}{seed}")
+
+    grid = [trial("vision_seeing", s, {"0": 0.95, "0.6": 0.9, "1.2": 0.6}) for s in range(3)] + \
+           [trial("vision_blind", s, {"0": 0.9, "0.6": 0.5, "1.2": 0.1}) for s in range(3)]
+    (tmp_path / "summary.json").write_text(json.dumps(summarise(grid, "levels_test")))
+    out = tmp_path / "levels.png"
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_levels.py"), str(tmp_path / "summary.json"),
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(out)
+    assert img.shape[0] > 500 and img.shape[1] > 1500 and img[..., :3].std() > 0.05
+    (tmp_path / "plain.json").write_text(json.dumps(summarise(grid[:1], "plain") | {"rows": {}}))
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_levels.py"), str(tmp_path / "plain.json")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--eval-levels" in r.stderr
