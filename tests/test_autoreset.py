@@ -68,7 +68,7 @@ def test_same_step_gives_final_obs_and_resets_in_the_step():
     raw = env.unwrapped
     assert raw.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     assert type(raw).metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP  # per instance, not per class
-    with pytest.raises(ValueError, match="NEXT_STEP"):  # Gymnasium's own rule for this wrapper
+    with pytest.raises((ValueError, AssertionError)):  # Gymnasium's own rule for this wrapper (an assert in 1.1)
         vw.NormalizeObservation(env)
     vec = vw.NormalizeReward(vw.RecordEpisodeStatistics(vw.ClipAction(env)))
     rng = np.random.default_rng(0)
