@@ -290,7 +290,7 @@ def test_check_env_passes_on_every_registered_id_without_a_display(tmp_path):
 
 def test_registered_ids_and_the_vector_render_contract():
     assert set(tq.envs.ENV_IDS) == {"TaichiQuad-v0", "TaichiQuadFlat-v0", "TaichiQuadChallenging-v0",
-                                    "TaichiQuadChallengingFlat-v0"}
+                                    "TaichiQuadChallengingFlat-v0", "TaichiQuadVision-v0", "TaichiQuadVisionFlat-v0"}
     assert tq.envs.env_kwargs("TaichiQuad-v1") == tq.envs.env_kwargs("TaichiQuadChallenging-v0")
     env = gym.make("TaichiQuad-v0")
     assert env.unwrapped.config.course.rough

@@ -582,9 +582,10 @@ class QuadVecEnv(VectorEnv):
             self._window.show(frame, [f"env {e}  step {int(self._t[e])}  x {self._q[e, 0]:.1f} m"])
 
     def close(self, **kwargs):
-        """Close the window, if one opened (safe to call again, and without a window)."""
+        """Close the window, if one opened (safe to call again, without a window, and on an env
+        whose constructor failed)."""
         self._ready = False
-        if self._window is not None:
+        if getattr(self, "_window", None) is not None:
             self._window.close()
             self._window = None
 
