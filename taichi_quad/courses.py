@@ -23,6 +23,13 @@ import numpy as np
 from .terrain import TerrainBatch
 
 
+def _finite_nonnegative(name: str, v) -> float:
+    """``v`` as a float, or a ``ValueError`` naming ``name`` unless it is a finite number >= 0."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not (np.isfinite(v) and v >= 0):
+        raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+    return float(v)
+
+
 @dataclass
 class CourseConfig:
     """The paper's course: ~93 m, flat start pad, rough or flat ground, 5 evenly spaced
@@ -70,20 +77,14 @@ class CourseConfig:
         if not isinstance(self.n_obstacles, int) or self.n_obstacles < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {self.n_obstacles!r}")
         if self.difficulty is not None:
-            d = self.difficulty
-            if isinstance(d, bool) or not isinstance(d, (int, float, np.number)) or not (np.isfinite(d) and d >= 0):
-                raise ValueError(f"difficulty: must be a finite number >= 0 (or None), got {d!r}")
-            self.difficulty = float(d)
-        j = self.spacing_jitter
-        if isinstance(j, bool) or not isinstance(j, (int, float, np.number)) or not (np.isfinite(j) and j >= 0):
-            raise ValueError(f"spacing_jitter: must be a finite number >= 0, got {j!r}")
-        self.spacing_jitter = float(j)
+            self.difficulty = _finite_nonnegative("difficulty", self.difficulty)
+        self.spacing_jitter = _finite_nonnegative("spacing_jitter", self.spacing_jitter)
         if self.n_obstacles >= 2:
             # every obstacle is levelled over its width + flat_margin on each side: the widest
             # two, each moved toward the other by the jitter, must still leave ground between
             spacing = (self.last_obstacle - self.first_obstacle) / (self.n_obstacles - 1)
-            (_g0, g1), _s = self.ranges_at_difficulty(1.0 if self.difficulty is None else self.difficulty) \
-                if self.difficulty is not None else (self.gap_width, self.stump_height)
+            (_g0, g1), _s = self.ranges_at_difficulty(self.difficulty) if self.difficulty is not None else \
+                (self.gap_width, self.stump_height)
             widest = max(g1, self.stump_width[1]) + 2 * self.flat_margin
             if spacing - 2 * self.spacing_jitter - widest <= 0:
                 raise ValueError(

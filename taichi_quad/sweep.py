@@ -169,9 +169,10 @@ def evaluate_levels(cfg, model, norm, episodes: int, seed_base: int, levels) -> 
     from .courses import course_config
     from .rl.evaluate import run_terrains
 
+    family = cfg.env_config().course
     out = {}
     for d in levels:
-        course = course_config(cfg.env_config().course, difficulty=float(d))
+        course = course_config(family, difficulty=float(d))
         out[level_key(d)] = run_terrains(cfg, model, norm, episodes, seed_base, course=course)
     return out
 
