@@ -18,7 +18,7 @@ import sys
 
 from taichi_quad.provenance import write_json
 from taichi_quad.rl.evaluate import (EVAL_SEED_BASE, eval_env_config, evaluation_course, flat_rates, load_policy,
-                                     run_terrains)
+                                     policy_course, run_terrains)
 from taichi_quad.stats import t_interval, wilson
 
 
@@ -47,7 +47,7 @@ def main(argv=None):
     envs = {}  # checkpoints with the same evaluation env share it (built, and compiled, once)
     for c in args.checkpoints:
         cfg, model, norm = load_policy(c)
-        course = evaluation_course(args.course or cfg.course_name, args.course_kw) if args.course_kw else args.course
+        course = policy_course(cfg, args.course, args.course_kw)
         row = dict(checkpoint=str(c), seed=cfg.seed, course=args.course or cfg.course_name, course_kw=args.course_kw)
         key = repr(eval_env_config(cfg, True, course))
         res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course,

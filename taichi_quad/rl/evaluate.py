@@ -79,7 +79,6 @@ def eval_env_config(cfg, rough: bool, course: str = ""):
     ``course``), rough or flat, at full difficulty (never the curriculum's levels)."""
     import dataclasses
 
-    from ..courses import CourseConfig
     from ..envs.config import with_overrides
 
     if isinstance(course, CourseConfig):  # a custom course (course_config with --course-kw keys)
@@ -214,6 +213,12 @@ def evaluation_course(course: str = "", course_kw: str = ""):
     return course_config(course or "default", **parse_course_kw(course_kw))
 
 
+def policy_course(cfg, course: str = "", course_kw: str = ""):
+    """:func:`evaluation_course` for the policy trained with ``cfg``: the keys go on top of
+    ``course``, or of the policy's own course where ``course`` is ""."""
+    return evaluation_course(course or cfg.course_name, course_kw) if course_kw.strip() else course
+
+
 def main(argv=None, description: str = ""):
     ap = argparse.ArgumentParser(description=description or __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint")
@@ -240,8 +245,7 @@ def main(argv=None, description: str = ""):
         ap.error(str(exc))
     init(args.arch)
     cfg, model, norm = load_policy(args.checkpoint)
-    if isinstance(course, CourseConfig):
-        course = evaluation_course(args.course or cfg.course_name, args.course_kw)
+    course = policy_course(cfg, args.course, args.course_kw)
     out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name,
                course_kw=args.course_kw, actions=args.actions)
     out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course, actions=args.actions))
