@@ -60,21 +60,39 @@ def _clamp(P: ti.template(), q, vel):
 
 
 @ti.data_oriented
-class ClampSim(tq.Simulator):
-    """The limits as a bare clamp (``probe=False``), or the clamp plus the real sweeps computed
-    and discarded into ``self.sink`` (``probe=True``): the same trajectory either way."""
-
-    def __init__(self, *a, probe=False, **kw):
-        super().__init__(*a, **kw)
-        self.probe = probe
-        self.sink = ti.field(float, shape=self.n_envs)
+class ClampKernels(tq.sim.StepKernels):
+    """The step kernels with the limits as a bare clamp."""
 
     @ti.func
     def _limits(self, e, q, vel, B, Sinv, Dinv):
-        P = self.consts
-        if ti.static(self.probe):
-            self.sink[e] += dyn.limit_velocity(P, q, vel, B, Sinv, Dinv).sum()
-        return _clamp(P, q, vel)
+        return _clamp(self.consts, q, vel)
+
+
+@ti.data_oriented
+class ClampProbeKernels(tq.sim.StepKernels):
+    """The clamp plus the real sweeps computed and discarded into ``self.sink``: the same
+    trajectory as the clamp, at the sweeps' cost."""
+
+    SINK = 1 << 16
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.sink = ti.field(float, shape=self.SINK)
+
+    @ti.func
+    def _limits(self, e, q, vel, B, Sinv, Dinv):
+        self.sink[e % self.SINK] += dyn.limit_velocity(self.consts, q, vel, B, Sinv, Dinv).sum()
+        return _clamp(self.consts, q, vel)
+
+
+class ClampSim(tq.Simulator):
+    """The limits as a bare clamp (``probe=False``), or the clamp plus the real sweeps computed
+    and discarded (``probe=True``): the same trajectory either way."""
+
+    def __init__(self, *a, probe=False, **kw):
+        self.kernels_class = ClampProbeKernels if probe else ClampKernels
+        super().__init__(*a, **kw)
+        self.probe = probe
 
 
 def ablate(n, rounds, steps, rng):

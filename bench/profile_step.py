@@ -4,8 +4,8 @@ each followed by a sync so that its time is its own (the syncs cost a little ext
   targets_gen    NumPy random joint targets
   set_targets    NumPy -> device
   physics        sim.step(): 4 PD ticks x 10 substeps, fused kernel
-  lidar          sim.scan(): 20 rays per env into the device field
-  lidar_read     device -> NumPy
+  lidar          sim.scan(): 20 rays per env into a device array
+  lidar_read     that array device -> NumPy (the env's sim.lidar() casts into NumPy directly)
   contacts_read  body-contact flags device -> NumPy
   resets         fresh courses (CoursePool) and the standing pose for fallen envs
   read_outputs   the env's per-step readback (q, qd, contacts, torques, accelerations)
@@ -48,7 +48,7 @@ def profile(n, steps, rng):
         sim.scan()
         sim.sync()
         t.append(time.perf_counter())
-        sim._read(sim.lidar_out)
+        sim._scan.to_numpy()
         t.append(time.perf_counter())
         fallen = np.nonzero(sim.body_contacts)[0]
         t.append(time.perf_counter())

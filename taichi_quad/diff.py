@@ -161,6 +161,12 @@ class DiffSimulator:
         self.Wb = ti.field(float, shape=(N, 49))
         self.hip_xy = ti.Vector.field(2, float, shape=N_LEGS)
         self.hip_xy.from_numpy(np.array(self.consts.hips, dtype=self.np_float))
+        # the simulator's contact-point tables, and its body force (copied at each forward)
+        self.leg_pts = ti.Vector.field(2, float, shape=self.n_lp)
+        self.leg_pts.from_numpy(np.array(self.sim.leg_points, dtype=self.np_float))
+        self.body_pts = ti.Vector.field(2, float, shape=self.n_bp)
+        self.body_pts.from_numpy(np.array(self.sim.body_points, dtype=self.np_float))
+        self.body_force = ti.Vector.field(3, float, shape=N)
         self.gcol = ti.field(float, shape=(N, N_JOINTS, N_Q))  # scratch: dL/dx_j
         self.mw = grad_field(N)
         self._grad_fields = (self.q, self.qd, self.anchor, self.fgen, self.tau, self.Qg, self.vfree, self.pb, self.vlim,
@@ -221,11 +227,13 @@ class DiffSimulator:
         self._forward_done = False
         self._token = None  # the PyTorch front end's handle on the stored trajectory
         self._init(q0, qd0, np.ascontiguousarray(tg, dtype=self.np_float))
+        self.body_force.from_numpy(np.ascontiguousarray(self.sim.body_forces, dtype=self.np_float))
+        terrain = (self.sim.terrain.floats, self.sim.terrain.ints)
         for s in range(self.T):
             tick = s // self.substeps
             if s % self.substeps == 0:
                 self._k_pd(tick, s)
-            self._k_geom(s)
+            self._k_geom(s, *terrain)
             self._k_contact_legs(s)
             self._k_contact_body(s)
             self._k_forces(s, tick)
@@ -360,14 +368,14 @@ class DiffSimulator:
         h = self.hip_xy[k]
         rh, u1, u2 = dyn.leg_kinematics(ti.cos(th), ti.sin(th), th, h[0], h[1], self.q[s, e, 3 + 2 * k],
                                        self.q[s, e, 4 + 2 * k])
-        return dyn.leg_point_state(self.consts, rh, u1, u2, self.sim.leg_pts[c - k * self.n_lp], q, qd,
+        return dyn.leg_point_state(self.consts, rh, u1, u2, self.leg_pts[c - k * self.n_lp], q, qd,
                                          self.qd[s, e, 3 + 2 * k], self.qd[s, e, 4 + 2 * k])
 
     @ti.func
     def _body_point_at(self, s, e, b):
         """Body contact point b at substep s: offset r0, position, velocity."""
         q, qd = self._state(s, e)
-        return dyn.body_contact_point(self.sim.body_pts[b], ti.Vector([ti.cos(q[2]), ti.sin(q[2])]), q, qd)
+        return dyn.body_contact_point(self.body_pts[b], ti.Vector([ti.cos(q[2]), ti.sin(q[2])]), q, qd)
 
     @ti.func
     def _contact_at(self, s, e, c, r0, r1, r2, p, v, mu):
@@ -395,9 +403,10 @@ class DiffSimulator:
                 self.tau[tick, e, j] = dyn.pd_torque(self.consts, j, self.target[tick, e, j], q, qd, self.kp[e, j], self.kd[e, j])
 
     @ti.kernel
-    def _k_geom(self, s: ti.i32):
+    def _k_geom(self, s: ti.i32, TF: ti.types.ndarray(), TI: ti.types.ndarray()):
         """Contact geometry of substep s (not differentiated): for every point, whether it is
         inside the terrain, and the SDF's distance and normal there."""
+        T = ti.static([self.sim.terrain.spec.view(TF, TI)])[0]
         ti.loop_config(serialize=self.serial)
         for e, c in ti.ndrange(self.n_envs, self.n_cp):
             p = ti.Vector([0.0, 0.0])
@@ -409,8 +418,8 @@ class DiffSimulator:
                 p = pb
             d = 1.0
             n = ti.Vector([0.0, 1.0])
-            if p[1] < self.sim.terrain.height_bound(e, self.q[s, e, 0]):
-                d, n = self.sim.terrain.sdf(e, p)
+            if p[1] < T.height_bound(e, self.q[s, e, 0]):
+                d, n = T.sdf(e, p)
             touching = 0
             if d < 0.0:
                 touching = 1
@@ -447,7 +456,7 @@ class DiffSimulator:
             q, qd = self._state(s, e)
             mtot, Ib = self._mass_params(e)
             K, cs = dyn.kinematics(self.consts, q)
-            Qb0, Fe0, Text = dyn.base_forces(self.consts, self.sim.body_force[e], mtot)
+            Qb0, Fe0, Text = dyn.base_forces(self.consts, self.body_force[e], mtot)
             # scalar accumulators, never a mutated local matrix (see taichi_quad.dynamics)
             b0, b1, b2, f0, f1 = Qb0[0], Qb0[1], Qb0[2], Fe0[0], Fe0[1]
             Qj = [0.0] * N_JOINTS

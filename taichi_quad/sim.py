@@ -44,6 +44,7 @@ from .config import N_JOINTS, N_LEGS, N_Q, LidarConfig, ModelConfig
 from .courses import CourseConfig, CoursePool, generate_courses
 from .model import Model
 from .terrain import Terrain, TerrainBatch
+from .packed import Layout
 from .terrain_field import TerrainField
 
 RUNAWAY_SPEED = 1.0e4  # m/s or rad/s: any |qd| above this is a blow-up
@@ -74,7 +75,534 @@ _RESET_COLUMNS, _RESET_WIDTH = _columns([("q", N_Q), ("qd", N_Q), ("targets", N_
 _RESET_Q, _RESET_QD, _RESET_T, _RESET_F = (_RESET_COLUMNS[k][0] for k in _RESET_COLUMNS)
 
 
+def state_layouts(n_contact_points: int):
+    """The per-env state's float and int blocks (:class:`~taichi_quad.packed.Layout`) for a
+    robot with ``n_contact_points`` contact points."""
+    n_cp = n_contact_points
+    floats = Layout([
+        ("q", N_Q, 1), ("qd", N_Q, 1),
+        ("target", N_JOINTS, 1), ("body_force", 1, 3),  # controls: joint targets; Fx (N), Fy (N), torque (Nm)
+        ("anchor", n_cp, 2),  # the point contacts' stick anchors
+        # segment contacts (ModelConfig.segment_contacts), one slot per leg link, 2 k + link: the
+        # side of the corner it touched (+-1), the stick anchor (material coordinate along the
+        # link, m), the force
+        ("seg_side", 2 * N_LEGS, 1), ("seg_anchor", 2 * N_LEGS, 1), ("seg_force", 2 * N_LEGS, 2),
+        # outputs of the last step() / tick()
+        ("tau", N_JOINTS, 1), ("tau_abs_mean", N_JOINTS, 1), ("qdd_mean", N_JOINTS, 1), ("qdd_sq_mean", N_JOINTS, 1),
+        ("contact_force", n_cp, 2),
+        ("foot_contact_frac", N_LEGS, 1),  # fraction of the last call's substeps in contact
+    ])
+    ints = Layout([
+        ("in_contact", n_cp, 1),
+        ("seg_in", 2 * N_LEGS, 1), ("seg_corner", 2 * N_LEGS, 1),  # segment slot in contact, its corner's index
+        ("foot_contact", N_LEGS, 1), ("body_contact", 1, 1), ("blowup", 1, 1),
+    ])
+    return floats, ints
+
+
 @ti.data_oriented
+class StepKernels:
+    """The simulator's kernels for one set of compile-time constants (robot, LiDAR, terrain
+    capacities, loop schedule).  Every kernel takes the per-env arrays as arguments, so one
+    compiled kernel serves every env count; :meth:`shared` hands out one instance per set of
+    constants, so that simulators of any size in a process share its compiled kernels.
+
+    The per-env state is two packed ndarrays (:func:`state_layouts`), ``F`` (floats) and ``I``
+    (ints); the terrain two more, ``TF`` and ``TI`` (:class:`TerrainField`).  A subclass may
+    replace a stage (the physics ablation bench replaces :meth:`_limits`)."""
+
+    _shared = {}
+
+    @classmethod
+    def shared(cls, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, serial,
+               block_dim):
+        key = (cls, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, bool(serial),
+               int(block_dim))
+        k = StepKernels._shared.get(key)
+        if k is None:
+            k = StepKernels._shared[key] = cls(*key[1:])
+        return k
+
+    def __init__(self, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, serial,
+                 block_dim):
+        self.consts = consts
+        self.lidar_consts = lidar_consts
+        self.terrain = terrain  # TerrainSpec
+        self.leg_points = leg_points  # ((segment, distance), ...)
+        self.lower_mask = lower_mask  # (0 / 1, ...): the leg point is on the lower leg
+        self.body_points = body_points  # ((x, y), ...) body frame
+        self.ray_angles = ray_angles
+        self.n_rays = len(ray_angles)
+        self.serial = serial
+        self.block_dim = block_dim
+        self.floats, self.ints = state_layouts(consts.n_contact_points)
+
+    # ---- views of the kernel arguments (built at compile time) ----
+    def _views(self, F, I, TF, TI):
+        return [self.floats.view(F), self.ints.view(I), self.terrain.view(TF, TI)]
+
+    @ti.func
+    def _leg_point(self, j):
+        """Leg contact point j's (segment, distance) (a run-time index into a constant table)."""
+        T = ti.Matrix(self.leg_points)
+        return ti.Vector([T[j, 0], T[j, 1]])
+
+    @ti.func
+    def _lower(self, j):
+        return ti.Vector(self.lower_mask)[j]
+
+    @ti.func
+    def _body_point(self, j):
+        T = ti.Matrix(self.body_points)
+        return ti.Vector([T[j, 0], T[j, 1]])
+
+    # ==================================================================
+    # Kernels: small helpers
+    # ==================================================================
+    @ti.kernel
+    def read_rows(self, A: ti.types.ndarray(), start: ti.i32, ids: ti.types.ndarray(), out: ti.types.ndarray()):
+        """Columns [start, start + out.shape[1]) of rows ids[r] of A into row r of ``out``."""
+        ti.loop_config(serialize=True)  # a copy is cheaper than a parallel launch here
+        for r, j in ti.ndrange(ids.shape[0], out.shape[1]):
+            out[r, j] = A[ids[r], start + j]
+
+    @ti.kernel
+    def write_rows(self, A: ti.types.ndarray(), start: ti.i32, ids: ti.types.ndarray(), vals: ti.types.ndarray()):
+        """Row r of ``vals`` into columns [start, ...) of row ids[r] of A."""
+        ti.loop_config(serialize=True)
+        for r, j in ti.ndrange(ids.shape[0], vals.shape[1]):
+            A[ids[r], start + j] = vals[r, j]
+
+    @ti.kernel
+    def state_into(self, F: ti.types.ndarray(), q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
+        S = ti.static([self.floats.view(F)])[0]
+        ti.loop_config(serialize=True)
+        for e in range(F.shape[0]):
+            for i in range(N_Q):
+                q_out[e, i] = S.q[e, i]
+                qd_out[e, i] = S.qd[e, i]
+
+    @ti.func
+    def _clear_env(self, S, Si, e):
+        """Env e's contact state, outputs and blow-up flag cleared (a new state was set)."""
+        z = ti.Vector([0.0, 0.0])
+        for c in range(self.consts.n_contact_points):
+            Si.in_contact[e, c] = 0
+            S.anchor.put(e, c, z)
+            S.contact_force.put(e, c, z)
+        for j in range(N_JOINTS):
+            S.tau[e, j] = 0.0
+            S.tau_abs_mean[e, j] = 0.0
+            S.qdd_mean[e, j] = 0.0
+            S.qdd_sq_mean[e, j] = 0.0
+        for k in range(N_LEGS):
+            Si.foot_contact[e, k] = 0
+            S.foot_contact_frac[e, k] = 0.0
+        for c in range(2 * N_LEGS):
+            Si.seg_in[e, c] = 0
+            S.seg_force.put(e, c, z)
+        Si.body_contact[e] = 0
+        Si.blowup[e] = 0
+
+    @ti.kernel
+    def set_state(self, F: ti.types.ndarray(), I: ti.types.ndarray(), ids: ti.types.ndarray(),
+                  q: ti.types.ndarray(), qd: ti.types.ndarray()):
+        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        ti.loop_config(serialize=True)
+        for r in range(ids.shape[0]):
+            e = ids[r]
+            for i in range(N_Q):
+                S.q[e, i] = q[r, i]
+                S.qd[e, i] = qd[r, i]
+            self._clear_env(S, Si, e)
+
+    @ti.kernel
+    def reset_rows(self, F: ti.types.ndarray(), I: ti.types.ndarray(), ids: ti.types.ndarray(),
+                   rows: ti.types.ndarray()):
+        """Env ids[r] from row r of ``rows`` (_RESET_COLUMNS: q, qd, targets, body force), its
+        contact state cleared as by set_state."""
+        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        ti.loop_config(serialize=True)
+        for r in range(ids.shape[0]):
+            e = ids[r]
+            for i in range(N_Q):
+                S.q[e, i] = rows[r, _RESET_Q + i]
+                S.qd[e, i] = rows[r, _RESET_QD + i]
+            self._clear_env(S, Si, e)
+            for j in range(N_JOINTS):
+                S.target[e, j] = rows[r, _RESET_T + j]
+            S.body_force.put(e, 0, ti.Vector([rows[r, _RESET_F], rows[r, _RESET_F + 1], rows[r, _RESET_F + 2]]))
+
+    @ti.kernel
+    def read_outputs(self, F: ti.types.ndarray(), I: ti.types.ndarray(), out: ti.types.ndarray()):
+        """Every output of env e into row e of ``out`` (n_envs, _OUT_WIDTH), columns _OUT_COLUMNS."""
+        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        ti.loop_config(serialize=True)
+        for e in range(F.shape[0]):
+            for i in ti.static(range(N_Q)):
+                out[e, _OUT_Q + i] = S.q[e, i]
+                out[e, _OUT_QD + i] = S.qd[e, i]
+            for k in ti.static(range(N_LEGS)):
+                out[e, _OUT_FEET + k] = ti.cast(Si.foot_contact[e, k], float)
+                out[e, _OUT_FEET_FRAC + k] = S.foot_contact_frac[e, k]
+            for j in ti.static(range(N_JOINTS)):
+                out[e, _OUT_TAU + j] = S.tau_abs_mean[e, j]
+                out[e, _OUT_QDD + j] = S.qdd_mean[e, j]
+                out[e, _OUT_QDD_SQ + j] = S.qdd_sq_mean[e, j]
+            out[e, _OUT_BODY] = ti.cast(Si.body_contact[e], float)
+            out[e, _OUT_BLOWUP] = ti.cast(Si.blowup[e], float)
+
+    @ti.kernel
+    def sdf(self, TF: ti.types.ndarray(), TI: ti.types.ndarray(), ids: ti.types.ndarray(), p: ti.types.ndarray(),
+            d: ti.types.ndarray(), n: ti.types.ndarray()):
+        T = ti.static([self.terrain.view(TF, TI)])[0]
+        ti.loop_config(serialize=True)
+        for r, k in ti.ndrange(p.shape[0], p.shape[1]):
+            dd, nn = T.sdf(ids[r], ti.Vector([p[r, k, 0], p[r, k, 1]]))
+            d[r, k] = dd
+            n[r, k, 0] = nn[0]
+            n[r, k, 1] = nn[1]
+
+    # ==================================================================
+    # The step kernel: contact bookkeeping around the stages of taichi_quad.dynamics
+    # ==================================================================
+    @ti.func
+    def _no_contact(self, S, Si, e, c):
+        """Point contact c of env e lets go: its flag and its stored force are cleared."""
+        if Si.in_contact[e, c]:
+            Si.in_contact[e, c] = 0
+            S.contact_force.put(e, c, ti.Vector([0.0, 0.0]))
+
+    @ti.func
+    def _seg_release(self, S, Si, e, slot):
+        """Segment slot ``slot`` of env e lets go (as :meth:`_no_contact`)."""
+        if Si.seg_in[e, slot]:
+            Si.seg_in[e, slot] = 0
+            S.seg_force.put(e, slot, ti.Vector([0.0, 0.0]))
+
+    @ti.func
+    def _contact(self, S, Si, T, e, c, p, v, mu, hbound):
+        """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
+        ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
+        F = ti.Vector([0.0, 0.0])
+        touching = 0
+        if p[1] >= hbound:
+            self._no_contact(S, Si, e, c)
+        else:
+            d, n = T.sdf(e, p)
+            if d < 0.0:
+                touching = 1
+                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, S.anchor[e, c], Si.in_contact[e, c], mu)
+                S.anchor.put(e, c, a)
+                Si.in_contact[e, c] = 1
+                S.contact_force.put(e, c, F)
+            else:
+                self._no_contact(S, Si, e, c)
+        return F, touching
+
+    @ti.func
+    def _forces(self, S, Si, T, e, q, qd, tau, K, cs, c_lo, c_hi):
+        """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
+        about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
+        the contact anchors and flags of env e.  (The differentiable path sums the same terms
+        in the same order from stored contact forces: ``DiffSimulator._k_forces``.)"""
+        P = self.consts
+        Qb, Fext, Text = dyn.base_forces(P, S.body_force[e], P.total_mass)
+        Qj = ti.Vector.zero(float, N_JOINTS)
+        feet = ti.Vector.zero(ti.i32, N_LEGS)
+        hbound = T.height_bound(e, q[0])
+        for k in ti.static(range(N_LEGS)):
+            Qa = tau[2 * k]
+            Qk = tau[2 * k + 1]
+            for link in ti.static(range(2)):
+                dQb, dT, dQa, dQk = dyn.link_force(P, k, link, K, qd)
+                Qb += dQb
+                Text += dT
+                Qa += dQa
+                Qk += dQk
+            # contacts: knee, shin, foot (a loop, not unrolled: unrolling the leg and body points
+            # over constants doubled the kernel's compile time for ~3 % of speed)
+            for j in range(P.n_leg_points):
+                r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self._leg_point(j), K, q, qd)
+                F, touching = self._contact(S, Si, T, e, k * P.n_leg_points + j, p, v, P.friction, hbound)
+                if touching:
+                    dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
+                    Qb += dQb
+                    Fext += F
+                    Text += dT
+                    Qa += dQa
+                    Qk += dQk
+                    if self._lower(j):
+                        feet[k] = 1
+            if ti.static(P.segment_contacts):
+                for link in ti.static(range(2)):
+                    F, r0, r1, r2, touching = self._segment_contact(S, Si, T, e, k, link, K, q, qd, hbound, c_lo, c_hi)
+                    if touching:
+                        dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
+                        Qb += dQb
+                        Fext += F
+                        Text += dT
+                        Qa += dQa
+                        Qk += dQk
+                        if link == 1:
+                            feet[k] = 1
+            Qj[2 * k] = Qa
+            Qj[2 * k + 1] = Qk
+        body = 0
+        low = dyn.body_low(P, q, cs)
+        if low >= hbound + BODY_SKIP_MARGIN:
+            # every body point is above the terrain's bound (by more than any round-off between
+            # this bound and a point's own y): they all let go, as _contact would find
+            for j in range(P.n_body_points):
+                self._no_contact(S, Si, e, N_LEGS * P.n_leg_points + j)
+        else:
+            for j in range(P.n_body_points):
+                r0, p, v = dyn.body_contact_point(self._body_point(j), cs, q, qd)
+                F, touching = self._contact(S, Si, T, e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
+                if touching:
+                    dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
+                    Qb += dQb
+                    Fext += F
+                    Text += dT
+                    body = 1
+        if ti.static(P.body_outline):
+            if body == 0 and low < hbound:  # nested: Taichi's `and` does not short-circuit
+                if self._outline_touches(T, e, q, cs, c_lo, c_hi):
+                    body = 1
+        return Qb, Qj, Fext, Text, feet, body
+
+    @ti.func
+    def _segment_contact(self, S, Si, T, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
+        """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
+        (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
+        nearest corner within the radius and keeps it until it lets go."""
+        P = self.consts
+        slot = ti.static(2 * k + link)
+        L = ti.static(P.upper_length if link == 0 else P.lower_length)
+        rh, u1, u2 = dyn.leg_frame(k, K)
+        X = ti.Vector([q[0], q[1]])
+        a = X + rh
+        u = u1
+        if ti.static(link == 1):
+            a = X + rh + P.upper_length * u1
+            u = u2
+        F = ti.Vector([0.0, 0.0])
+        r0 = ti.Vector([0.0, 0.0])
+        r1 = ti.Vector([0.0, 0.0])
+        r2 = ti.Vector([0.0, 0.0])
+        touching = 0
+        low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
+        if low >= hbound:
+            self._seg_release(S, Si, e, slot)
+        else:
+            ci = -1
+            side = 1.0
+            if Si.seg_in[e, slot]:
+                ci = Si.seg_corner[e, slot]
+                side = S.seg_side[e, slot]
+            else:
+                best = P.segment_radius
+                mid_x = a[0] + 0.5 * L * u[0]
+                half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
+                for c in range(c_lo, c_hi):
+                    w = T.corners[e, c]
+                    if ti.abs(w[0] - mid_x) <= half_x:
+                        s_c, off, cr = dyn.segment_corner(a, u, L, w)
+                        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
+                        if dist < best:
+                            best = dist
+                            ci = c
+                            side = ti.select(cr >= 0.0, 1.0, -1.0)
+            if ci < 0:
+                self._seg_release(S, Si, e, slot)
+            else:
+                s_c, off, cr = dyn.segment_corner(a, u, L, T.corners[e, ci])
+                d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
+                if d < 0.0:
+                    lp = ti.Vector([ti.cast(link, float), s_c])
+                    r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
+                    s_anchor = ti.select(Si.seg_in[e, slot] != 0, S.seg_anchor[e, slot], s_c)
+                    F, sa = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
+                    touching = 1
+                    Si.seg_in[e, slot] = 1
+                    Si.seg_corner[e, slot] = ci
+                    S.seg_side[e, slot] = side
+                    S.seg_anchor[e, slot] = sa
+                    S.seg_force.put(e, slot, F)
+                else:
+                    self._seg_release(S, Si, e, slot)
+        return F, r0, r1, r2, touching
+
+    @ti.func
+    def _corner_window(self, T, e, x, n_ticks):
+        """[lo, hi): the indices of env e's corners (sorted by x) within the legs' reach of a
+        body at x, widened by how far the body can travel in ``n_ticks`` PD ticks at 100 m/s."""
+        P = self.consts
+        # the legs reach further than the body's corners (the outline test scans this window too)
+        reach = ti.static(max(abs(P.hips[0][0]) + P.upper_length + P.lower_length + P.segment_radius,
+                              (P.body_half[0] ** 2 + P.body_half[1] ** 2) ** 0.5) + 0.5)
+        span = reach + 100.0 * P.pd_dt * n_ticks
+        n = T.n_corners[e]
+        lo = n
+        hi = 0
+        for c in range(n):
+            cx = T.corners[e, c][0]
+            if cx >= x - span and lo == n:
+                lo = c
+            if cx <= x + span:
+                hi = c + 1
+        return lo, ti.max(hi, lo)
+
+    @ti.func
+    def _outline_touches(self, T, e, q, cs, c_lo, c_hi):
+        """Whether a terrain vertex (a corner among ``[c_lo, c_hi)``, the call's window, or a
+        heightfield sample) lies inside the body's rectangle: the body contact its contact
+        points can miss.  The caller has checked that the body reaches below the terrain's height bound."""
+        P = self.consts
+        hx = ti.static(P.body_half[0])
+        hy = ti.static(P.body_half[1])
+        hit = 0
+        X = ti.Vector([q[0], q[1]])
+        reach = ti.abs(cs[0]) * hx + ti.abs(cs[1]) * hy
+        for c in range(c_lo, c_hi):
+            w = T.corners[e, c]
+            if ti.abs(w[0] - X[0]) <= reach:
+                if dyn.point_in_body(P, cs, X, w):
+                    hit = 1
+        x0 = T.x0[e]
+        dx = T.dx[e]
+        i0 = ti.max(ti.cast(ti.floor((X[0] - reach - x0) / dx), ti.i32), 0)
+        i1 = ti.min(ti.cast(ti.ceil((X[0] + reach - x0) / dx), ti.i32), T.n_samples - 1)
+        for i in range(i0, i1 + 1):
+            w = ti.Vector([x0 + i * dx, T.h[e, i]])
+            if dyn.point_in_body(P, cs, X, w):
+                # a heightfield sample inside a gap is not solid
+                d, _n = T.sdf(e, w)
+                if d <= 1e-6:
+                    hit = 1
+        return hit
+
+    @ti.func
+    def _substep(self, S, Si, T, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
+        """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
+        at q; the same quantities at the new q are returned for the next substep."""
+        P = self.consts
+        Qb, Qj, Fext, Text, feet, body = self._forces(S, Si, T, e, q, qd, tau, K, cs, c_lo, c_hi)
+        vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
+        vel = self._limits(e, q, vel, B, Sinv, Dinv)
+        q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
+        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
+
+    @ti.func
+    def _limits(self, e, q, vel, B, Sinv, Dinv):
+        """The joint-limit stage of a substep (env ``e``): the free velocity with the limits'
+        impulses applied (:func:`dynamics.limit_velocity`); a subclass may replace it (the
+        physics ablation bench does)."""
+        return dyn.limit_velocity(self.consts, q, vel, B, Sinv, Dinv)
+
+    @ti.kernel
+    def advance(self, F: ti.types.ndarray(), I: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(),
+                n_ticks: ti.i32) -> ti.i32:
+        """Advance all envs by n_ticks PD ticks; returns the number of new blow-ups."""
+        P = self.consts
+        S, Si, T = ti.static(self._views(F, I, TF, TI))
+        n_bad = 0
+        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
+        for e in range(F.shape[0]):
+            if Si.blowup[e] == 0:
+                q = ti.Vector([S.q[e, i] for i in ti.static(range(N_Q))])
+                qd = ti.Vector([S.qd[e, i] for i in ti.static(range(N_Q))])
+                q0 = q
+                qd0 = qd
+                K, cs = dyn.kinematics(P, q)
+                A, B, D = dyn.mass_blocks(P, K, P.total_mass, P.body_inertia)
+                tau = ti.Vector.zero(float, N_JOINTS)
+                tau_abs = ti.Vector.zero(float, N_JOINTS)
+                qdd_sq = ti.Vector.zero(float, N_JOINTS)
+                feet = ti.Vector.zero(ti.i32, N_LEGS)
+                feet_sum = ti.Vector.zero(float, N_LEGS)
+                body = 0
+                bad = 0
+                # the corners within the robot's reach for this call (it moves < 1 m per tick
+                # at any speed the runaway check allows per call of a few ticks: margin below)
+                c_lo, c_hi = self._corner_window(T, e, q[0], n_ticks)
+                for _t in range(n_ticks):
+                    if bad == 0:
+                        for j in ti.static(range(N_JOINTS)):
+                            tau[j] = dyn.pd_torque(P, j, S.target[e, j], q, qd, P.kp[j], P.kd[j])
+                            tau_abs[j] += ti.abs(tau[j])
+                        for _s in range(P.substeps):
+                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(S, Si, T, e, q, qd, tau, K, cs,
+                                                                                     A, B, D, c_lo, c_hi)
+                            for j in ti.static(range(N_JOINTS)):
+                                a = (qd_new[3 + j] - qd[3 + j]) / P.dt
+                                qdd_sq[j] += a * a
+                            q = q_new
+                            qd = qd_new
+                            K = K1
+                            cs = cs1
+                            A = A1
+                            B = B1
+                            D = D1
+                            feet = f
+                            feet_sum += ti.cast(f, float)
+                            body = body | b
+                        for i in ti.static(range(N_Q)):
+                            # NaN fails every comparison, so this also catches NaN
+                            if not (ti.abs(qd[i]) < RUNAWAY_SPEED):
+                                bad = 1
+                        if not (ti.abs(q[0]) < RUNAWAY_POS and ti.abs(q[1]) < RUNAWAY_POS):
+                            bad = 1
+                if bad:
+                    q = q0
+                    qd = qd0
+                    Si.blowup[e] = 1
+                    n_bad += 1
+                for i in ti.static(range(N_Q)):
+                    S.q[e, i] = q[i]
+                    S.qd[e, i] = qd[i]
+                Tt = n_ticks * P.pd_dt
+                ns = n_ticks * P.substeps
+                for j in ti.static(range(N_JOINTS)):
+                    S.tau[e, j] = tau[j]
+                    S.tau_abs_mean[e, j] = tau_abs[j] / n_ticks
+                    S.qdd_mean[e, j] = (qd[3 + j] - qd0[3 + j]) / Tt
+                    S.qdd_sq_mean[e, j] = qdd_sq[j] / ns
+                for k in ti.static(range(N_LEGS)):
+                    Si.foot_contact[e, k] = feet[k]
+                    S.foot_contact_frac[e, k] = feet_sum[k] / ns
+                Si.body_contact[e] = body
+        return n_bad
+
+    # ==================================================================
+    # LiDAR kernels (the ray march is taichi_quad.lidar.cast)
+    # ==================================================================
+    @ti.func
+    def _cast(self, S, T, e, r):
+        return lidar_mod.cast(self.lidar_consts, T, e, S.q[e, 0], S.q[e, 1], S.q[e, 2],
+                              ti.Vector(self.ray_angles)[r])
+
+    @ti.kernel
+    def lidar(self, F: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(), out: ti.types.ndarray()):
+        """Every env's scan into ``out`` (n_envs, n_rays)."""
+        S = ti.static([self.floats.view(F)])[0]
+        T = ti.static([self.terrain.view(TF, TI)])[0]
+        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
+        for e, r in ti.ndrange(F.shape[0], self.n_rays):
+            out[e, r] = self._cast(S, T, e, r)
+
+    @ti.kernel
+    def lidar_ids(self, F: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(),
+                  ids: ti.types.ndarray(), out: ti.types.ndarray()):
+        """The scans of envs ids[i] into row i of ``out`` (one launch)."""
+        S = ti.static([self.floats.view(F)])[0]
+        T = ti.static([self.terrain.view(TF, TI)])[0]
+        ti.loop_config(serialize=True)
+        for i in range(ids.shape[0]):
+            for r in range(self.n_rays):
+                out[i, r] = self._cast(S, T, ids[i], r)
+
+
 class Simulator:
     """``n_envs`` quadrupeds stepped in parallel.
 
@@ -93,10 +621,14 @@ class Simulator:
     ``ti.init`` must have been called (see :func:`taichi_quad.init`); the float precision
     is Taichi's ``default_fp``.
 
-    Fields (public, read by :class:`~taichi_quad.diff.DiffSimulator` and tests): ``q``, ``qd``
-    (n_envs, 11); ``target`` (n_envs, 8); ``body_force`` (n_envs,) 3-vectors; ``terrain``;
-    ``leg_pts`` (segment, distance) and ``body_pts`` (body frame), the contact-point tables.
+    The state lives in two packed ndarrays (``state_arrays``: floats and ints, the blocks of
+    :func:`state_layouts`) and the terrain in two more (``terrain``, a :class:`TerrainField`);
+    the kernels (:class:`StepKernels`) take them as arguments, so one compiled kernel set
+    serves simulators of every size.  ``leg_points`` (segment, distance) and ``body_points``
+    (body frame) are the contact-point tables.
     """
+
+    kernels_class = StepKernels  # a subclass may give its own (with a stage replaced)
 
     def __init__(self, n_envs: int, config: Optional[ModelConfig] = None, lidar: Optional[LidarConfig] = None,
                  terrain_samples: Optional[int] = None, max_boxes: int = 8, max_gaps: int = 8,
@@ -117,54 +649,33 @@ class Simulator:
         cfg, m = self.config, self.model
         N = self.n_envs
         self.n_rays = self.lidar_config.n_rays
-        n_cp = m.n_contact_points
 
-        # ---- static tables ----
-        self.leg_pts = ti.Vector.field(2, float, shape=m.n_leg_points)  # (segment, distance)
-        self.leg_pts_lower = ti.field(ti.i32, shape=m.n_leg_points)
-        self.body_pts = ti.Vector.field(2, float, shape=m.n_body_points)
-        self.ray_angles = ti.field(float, shape=self.n_rays)
-        self.leg_pts.from_numpy(m.leg_points.astype(self.np_float))
-        self.leg_pts_lower.from_numpy(m.lower_point_mask.astype(np.int32))
-        self.body_pts.from_numpy(m.body_points.astype(self.np_float))
-        self.ray_angles.from_numpy(self.lidar_config.angles_rad.astype(self.np_float))
+        # ---- static tables (compile-time constants of the kernels) ----
+        f = self.np_float
+        self.leg_points = tuple(tuple(float(f(v)) for v in row) for row in m.leg_points)
+        self.body_points = tuple(tuple(float(f(v)) for v in row) for row in m.body_points)
+        lower = tuple(int(v) for v in m.lower_point_mask)
+        angles = tuple(float(f(v)) for v in self.lidar_config.angles_rad)
 
         # ---- state (n_envs, ...) ----
-        self.q = ti.field(float, shape=(N, N_Q))
-        self.qd = ti.field(float, shape=(N, N_Q))
-        self.anchor = ti.Vector.field(2, float, shape=(N, n_cp))
-        self.in_contact = ti.field(ti.i32, shape=(N, n_cp))
-        # segment contacts (ModelConfig.segment_contacts), one slot per leg link, 2 k + link:
-        # in contact, the corner's index, the side it touched (+-1) and the stick anchor
-        # (material coordinate along the link, m)
-        self.seg_in = ti.field(ti.i32, shape=(N, 2 * N_LEGS))
-        self.seg_corner = ti.field(ti.i32, shape=(N, 2 * N_LEGS))
-        self.seg_side = ti.field(float, shape=(N, 2 * N_LEGS))
-        self.seg_anchor = ti.field(float, shape=(N, 2 * N_LEGS))
-        self.seg_force = ti.Vector.field(2, float, shape=(N, 2 * N_LEGS))
-        # ---- control ----
-        self.target = ti.field(float, shape=(N, N_JOINTS))
-        self.body_force = ti.Vector.field(3, float, shape=N)  # Fx (N), Fy (N), torque (Nm)
-        # ---- outputs of the last step() / tick() ----
-        self.tau = ti.field(float, shape=(N, N_JOINTS))
-        self.tau_abs_mean = ti.field(float, shape=(N, N_JOINTS))
-        self.qdd_mean = ti.field(float, shape=(N, N_JOINTS))
-        self.qdd_sq_mean = ti.field(float, shape=(N, N_JOINTS))
-        self.contact_force = ti.Vector.field(2, float, shape=(N, n_cp))
-        self.foot_contact = ti.field(ti.i32, shape=(N, N_LEGS))
-        self.foot_contact_frac = ti.field(float, shape=(N, N_LEGS))  # fraction of the last call's substeps in contact
-        self.body_contact = ti.field(ti.i32, shape=N)
-        self.blowup = ti.field(ti.i32, shape=N)
-        self.lidar_out = ti.field(float, shape=(N, self.n_rays))
+        self.float_layout, self.int_layout = state_layouts(m.n_contact_points)
+        fp = ti.lang.impl.get_runtime().default_fp
+        self._F = ti.ndarray(fp, (N, self.float_layout.width))
+        self._I = ti.ndarray(ti.i32, (N, self.int_layout.width))
+        self.state_arrays = (self._F, self._I)
 
         ns = terrain_samples if terrain_samples is not None else CourseConfig().n_samples
         # every contact point lies within this x-distance of the body centre
         reach = max(cfg.body_length / 2, abs(cfg.hip_x) + cfg.upper_length + cfg.lower_length) + 0.5
         self.terrain = TerrainField(N, ns, max_boxes, max_gaps, bound_halfwidth=reach)
+        self.kernels = self.kernels_class.shared(self.consts, self.lidar_consts, self.terrain.spec, self.leg_points,
+                                                 lower, self.body_points, angles, self.serial, self.block_dim)
+        self._all = np.arange(N, dtype=np.int32)
         if terrain is None:
             terrain = Terrain.flat(0.0)
         self.set_terrain(terrain)
         self.blowup_count = 0  # blow-ups seen by step()/tick() since construction
+        self._scan = None
 
     # ==================================================================
     # Public API
@@ -182,7 +693,7 @@ class Simulator:
         ids = self._ids(env_ids)
         q, qd = self._checked_state(len(ids), q, qd)
         if len(ids):
-            self._set_state(ids, q, qd)
+            self.kernels.set_state(self._F, self._I, ids, q, qd)
 
     def _checked_state(self, n, q, qd):
         """(q, qd) as (n, 11) arrays of the simulator's float type (qd zeros if None); a
@@ -206,7 +717,7 @@ class Simulator:
         """NumPy copies ``(q, qd)``, each (n, 11)."""
         q = np.empty((self.n_envs, N_Q), self.np_float)
         qd = np.empty((self.n_envs, N_Q), self.np_float)
-        self._state_into(q, qd)
+        self.kernels.state_into(self._F, q, qd)
         if env_ids is None:
             return q, qd
         ids = self._ids(env_ids)
@@ -214,14 +725,14 @@ class Simulator:
 
     def state_into(self, q_out, qd_out) -> None:
         """Write q and qd of all envs into arrays of shape (n_envs, 11) (NumPy or torch)."""
-        self._state_into(q_out, qd_out)
+        self.kernels.state_into(self._F, q_out, qd_out)
 
     def set_targets(self, targets, env_ids=None) -> None:
         """Joint position targets in radians, (n, 8) in the order hip0, knee0, ..., knee3."""
         ids = self._ids(env_ids)
         t = self._rows("targets", targets, len(ids), N_JOINTS)
         if len(ids):
-            self._set_rows(self.target, ids, t)
+            self._write("target", ids, t)
 
     def set_body_force(self, force, env_ids=None) -> None:
         """An external force on the body's centre of mass, (n, 3): Fx, Fy in N and a torque in
@@ -229,7 +740,7 @@ class Simulator:
         ids = self._ids(env_ids)
         f = self._rows("force", force, len(ids), 3)
         if len(ids):
-            self._set_body_force(ids, f)
+            self._write("body_force", ids, f)
 
     def reset_envs(self, env_ids, q, qd=None, targets=None, body_force=None) -> None:
         """:meth:`set_state` plus, in the same launch, new joint targets (n, 8) and body forces
@@ -244,7 +755,7 @@ class Simulator:
             self._rows("targets", targets, len(ids), N_JOINTS)
         rows[:, slice(*c["force"])] = 0.0 if body_force is None else self._rows("body_force", body_force, len(ids), 3)
         if len(ids):
-            self._reset_rows(ids, rows)  # set_state's clearing and the controls, one launch
+            self.kernels.reset_rows(self._F, self._I, ids, rows)  # set_state's clearing and the controls, one launch
 
     def read_outputs(self) -> dict:
         """All per-env results of the last call in one launch (NumPy arrays): ``q``, ``qd``
@@ -254,7 +765,7 @@ class Simulator:
         (The kernel fills one packed array, of which these are views: each ndarray argument of a
         launch costs about as much as the launch itself, docs/throughput.md.)"""
         packed = np.empty((self.n_envs, _OUT_WIDTH), self.np_float)
-        self._read_outputs(packed)
+        self.kernels.read_outputs(self._F, self._I, packed)
         out = {k: packed[:, a:b] for k, (a, b) in _OUT_COLUMNS.items()}
         for k in ("body_contacts", "blowup"):
             out[k] = out[k][:, 0]
@@ -300,7 +811,7 @@ class Simulator:
         n = self.config.ticks_per_step if n_ticks is None else int(n_ticks)
         if n < 1:
             raise ValueError(f"n_ticks: must be >= 1, got {n_ticks}")
-        self.blowup_count += int(self._advance(n))
+        self.blowup_count += int(self.kernels.advance(self._F, self._I, self.terrain.floats, self.terrain.ints, n))
 
     def tick(self, targets=None) -> None:
         """One PD tick of ``pd_dt`` (10 ms by default)."""
@@ -310,23 +821,25 @@ class Simulator:
         """Cast the rays; distances / max_range in [0, 1], shape (n_envs, n_rays), or
         (len(env_ids), n_rays) for the selected envs only."""
         if env_ids is None:
-            self._lidar()
-            return self._read(self.lidar_out)
+            out = np.empty((self.n_envs, self.n_rays), self.np_float)
+            self.lidar_into(out)
+            return out
         ids = self._ids(env_ids)
         out = np.empty((len(ids), self.n_rays), self.np_float)
         if len(ids):
-            self._lidar_ids(ids, out)
+            self.kernels.lidar_ids(self._F, self.terrain.floats, self.terrain.ints, ids, out)
         return out
 
     def scan(self) -> None:
-        """Cast the rays of every env into the device field, no copy back (for timing; see
+        """Cast the rays of every env into a device array, no copy back (for timing; see
         :meth:`lidar`)."""
-        self._lidar()
+        if self._scan is None:
+            self._scan = ti.ndarray(ti.lang.impl.get_runtime().default_fp, (self.n_envs, self.n_rays))
+        self.lidar_into(self._scan)
 
     def lidar_into(self, out) -> None:
         """Cast the rays and write (n_envs, n_rays) normalised distances into ``out``."""
-        self._lidar()
-        self._copy2(self.lidar_out, out)
+        self.kernels.lidar(self._F, self.terrain.floats, self.terrain.ints, out)
 
     def sdf(self, points, env_ids=None):
         """Terrain SDF of envs ``env_ids`` at ``points`` (n, k, 2): (distance (n, k), normal (n, k, 2))."""
@@ -336,517 +849,88 @@ class Simulator:
             raise ValueError(f"points: expected shape ({len(ids)}, k, 2), got {p.shape}")
         d = np.zeros(p.shape[:2], dtype=self.np_float)
         n = np.zeros(p.shape, dtype=self.np_float)
-        self._sdf(ids, np.ascontiguousarray(p, dtype=self.np_float), d, n)
+        if len(ids):
+            self.kernels.sdf(self.terrain.floats, self.terrain.ints, ids, np.ascontiguousarray(p, dtype=self.np_float), d, n)
         return d, n
 
     # ---- outputs (NumPy copies) ----
     @property
     def foot_contacts(self) -> np.ndarray:
         """(n_envs, 4) bool: a lower-leg contact point touches the terrain (last substep)."""
-        return self._read(self.foot_contact).astype(bool)
+        return self._read("foot_contact").astype(bool)
 
     @property
     def body_contacts(self) -> np.ndarray:
         """(n_envs,) bool: a body point touched the terrain at any substep of the last call."""
-        return self._read(self.body_contact).astype(bool)
+        return self._read("body_contact").astype(bool)
 
     @property
     def torques(self) -> np.ndarray:
         """(n_envs, 8) joint torques (Nm) applied in the last PD tick."""
-        return self._read(self.tau)
+        return self._read("tau")
 
     @property
     def mean_abs_torques(self) -> np.ndarray:
         """(n_envs, 8) mean |torque| (Nm) over the PD ticks of the last call."""
-        return self._read(self.tau_abs_mean)
+        return self._read("tau_abs_mean")
 
     @property
     def joint_accelerations(self) -> np.ndarray:
         """(n_envs, 8) mean joint acceleration (rad/s^2) over the last call: delta qd / time."""
-        return self._read(self.qdd_mean)
+        return self._read("qdd_mean")
 
     @property
     def joint_acceleration_sq(self) -> np.ndarray:
         """(n_envs, 8) mean over the substeps of the last call of the squared joint
         acceleration (rad^2/s^4), with qdd = (qd_new - qd_old) / dt per substep."""
-        return self._read(self.qdd_sq_mean)
+        return self._read("qdd_sq_mean")
 
     @property
     def segment_forces(self) -> np.ndarray:
         """(n_envs, 8, 2) world-frame forces (N) of the legs' segment contacts at the last
         substep, slot 2 k + link (link 0 upper, 1 lower leg of leg k)."""
-        return self._read(self.seg_force, vec=True)
+        return self._read("seg_force")
 
     @property
     def contact_forces(self) -> np.ndarray:
         """(n_envs, n_contact_points, 2) world-frame contact forces (N) at the last substep;
         points are leg-major (leg 0: knee, shin, foot; ...) then the body points."""
-        return self._read(self.contact_force, vec=True)
+        return self._read("contact_force")
 
     @property
     def blowup_flags(self) -> np.ndarray:
         """(n_envs,) bool: the env's state became non-finite or ran away; it is frozen at its
         last good state until set_state resets it."""
-        return self._read(self.blowup).astype(bool)
+        return self._read("blowup").astype(bool)
 
-    # ==================================================================
-    # Kernels: small helpers
-    # ==================================================================
-    @ti.kernel
-    def _set_rows(self, f: ti.template(), ids: ti.types.ndarray(), vals: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r, j in ti.ndrange(ids.shape[0], vals.shape[1]):
-            f[ids[r], j] = vals[r, j]
+    @property
+    def targets(self) -> np.ndarray:
+        """(n_envs, 8) the joint position targets (rad)."""
+        return self._read("target")
 
-    @ti.kernel
-    def _set_body_force(self, ids: ti.types.ndarray(), vals: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r in range(ids.shape[0]):
-            self.body_force[ids[r]] = ti.Vector([vals[r, 0], vals[r, 1], vals[r, 2]])
+    @property
+    def body_forces(self) -> np.ndarray:
+        """(n_envs, 3) the external force on the body (Fx, Fy in N, torque in Nm)."""
+        return self._read("body_force")
 
-    @ti.kernel
-    def _copy1(self, f: ti.template(), out: ti.types.ndarray()):
-        ti.loop_config(serialize=True)  # a copy is cheaper than a parallel launch here
-        for i in range(f.shape[0]):
-            out[i] = f[i]
+    # ---- the packed state, host side ----
+    def _block(self, name):
+        """(array, layout, host dtype) of state block ``name``."""
+        if name in self.float_layout.blocks:
+            return self._F, self.float_layout, self.np_float
+        return self._I, self.int_layout, np.int32
 
-    @ti.kernel
-    def _copy2(self, f: ti.template(), out: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for i in range(f.shape[0]):
-            for j in range(f.shape[1]):
-                out[i, j] = f[i, j]
+    def _read(self, name) -> np.ndarray:
+        """A NumPy copy of state block ``name``: (n_envs,), (n_envs, count) or (n_envs, count, width)."""
+        arr, layout, dtype = self._block(name)
+        start, count, width = layout.blocks[name]
+        out = np.empty((self.n_envs, count * width), dtype)
+        self.kernels.read_rows(arr, start, self._all, out)
+        return layout.shaped(name, out, start=0)
 
-    @ti.kernel
-    def _copy2v(self, f: ti.template(), out: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for i in range(f.shape[0]):
-            for j in range(f.shape[1]):
-                v = f[i, j]
-                out[i, j, 0] = v[0]
-                out[i, j, 1] = v[1]
-
-    def _read(self, f, dtype=None, vec=False) -> np.ndarray:
-        shape = f.shape + ((2,) if vec else ())
-        out = np.empty(shape, dtype=dtype or (np.int32 if f.dtype == ti.i32 else self.np_float))
-        if vec:
-            self._copy2v(f, out)
-        elif len(f.shape) == 1:
-            self._copy1(f, out)
-        else:
-            self._copy2(f, out)
-        return out
-
-    @ti.kernel
-    def _state_into(self, q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for e in range(self.n_envs):
-            for i in range(N_Q):
-                q_out[e, i] = self.q[e, i]
-                qd_out[e, i] = self.qd[e, i]
-
-    @ti.kernel
-    def _set_state(self, ids: ti.types.ndarray(), q: ti.types.ndarray(), qd: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r in range(ids.shape[0]):
-            e = ids[r]
-            for i in range(N_Q):
-                self.q[e, i] = q[r, i]
-                self.qd[e, i] = qd[r, i]
-            self._clear_env(e)
-
-    @ti.func
-    def _clear_env(self, e):
-        """Env e's contact state, outputs and blow-up flag cleared (a new state was set)."""
-        for c in range(self.consts.n_contact_points):
-            self.in_contact[e, c] = 0
-            self.anchor[e, c] = ti.Vector([0.0, 0.0])
-            self.contact_force[e, c] = ti.Vector([0.0, 0.0])
-        for j in range(N_JOINTS):
-            self.tau[e, j] = 0.0
-            self.tau_abs_mean[e, j] = 0.0
-            self.qdd_mean[e, j] = 0.0
-            self.qdd_sq_mean[e, j] = 0.0
-        for k in range(N_LEGS):
-            self.foot_contact[e, k] = 0
-            self.foot_contact_frac[e, k] = 0.0
-        for c in range(2 * N_LEGS):
-            self.seg_in[e, c] = 0
-            self.seg_force[e, c] = ti.Vector([0.0, 0.0])
-        self.body_contact[e] = 0
-        self.blowup[e] = 0
-
-    @ti.kernel
-    def _reset_rows(self, ids: ti.types.ndarray(), rows: ti.types.ndarray()):
-        """Env ids[r] from row r of ``rows`` (_RESET_COLUMNS: q, qd, targets, body force), its
-        contact state cleared as by _set_state."""
-        ti.loop_config(serialize=True)
-        for r in range(ids.shape[0]):
-            e = ids[r]
-            for i in range(N_Q):
-                self.q[e, i] = rows[r, _RESET_Q + i]
-                self.qd[e, i] = rows[r, _RESET_QD + i]
-            self._clear_env(e)
-            for j in range(N_JOINTS):
-                self.target[e, j] = rows[r, _RESET_T + j]
-            self.body_force[e] = ti.Vector([rows[r, _RESET_F], rows[r, _RESET_F + 1], rows[r, _RESET_F + 2]])
-
-    @ti.kernel
-    def _read_outputs(self, out: ti.types.ndarray()):
-        """Every output of env e into row e of ``out`` (n_envs, _OUT_WIDTH), columns _OUT_COLUMNS."""
-        ti.loop_config(serialize=True)
-        for e in range(self.n_envs):
-            for i in ti.static(range(N_Q)):
-                out[e, _OUT_Q + i] = self.q[e, i]
-                out[e, _OUT_QD + i] = self.qd[e, i]
-            for k in ti.static(range(N_LEGS)):
-                out[e, _OUT_FEET + k] = ti.cast(self.foot_contact[e, k], float)
-                out[e, _OUT_FEET_FRAC + k] = self.foot_contact_frac[e, k]
-            for j in ti.static(range(N_JOINTS)):
-                out[e, _OUT_TAU + j] = self.tau_abs_mean[e, j]
-                out[e, _OUT_QDD + j] = self.qdd_mean[e, j]
-                out[e, _OUT_QDD_SQ + j] = self.qdd_sq_mean[e, j]
-            out[e, _OUT_BODY] = ti.cast(self.body_contact[e], float)
-            out[e, _OUT_BLOWUP] = ti.cast(self.blowup[e], float)
-
-    @ti.kernel
-    def _sdf(self, ids: ti.types.ndarray(), p: ti.types.ndarray(), d: ti.types.ndarray(), n: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r, k in ti.ndrange(p.shape[0], p.shape[1]):
-            dd, nn = self.terrain.sdf(ids[r], ti.Vector([p[r, k, 0], p[r, k, 1]]))
-            d[r, k] = dd
-            n[r, k, 0] = nn[0]
-            n[r, k, 1] = nn[1]
-
-    # ==================================================================
-    # The step kernel: contact bookkeeping around the stages of taichi_quad.dynamics
-    # ==================================================================
-    @ti.func
-    def _release(self, flag: ti.template(), force: ti.template(), e, c):
-        """Slot c of env e lets go: its flag and its stored force are cleared (point contacts:
-        ``in_contact`` / ``contact_force``; segment contacts: ``seg_in`` / ``seg_force``)."""
-        if flag[e, c]:
-            flag[e, c] = 0
-            force[e, c] = ti.Vector([0.0, 0.0])
-
-    @ti.func
-    def _no_contact(self, e, c):
-        self._release(self.in_contact, self.contact_force, e, c)
-
-    @ti.func
-    def _contact(self, e, c, p, v, mu, hbound):
-        """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
-        ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
-        F = ti.Vector([0.0, 0.0])
-        touching = 0
-        if p[1] >= hbound:
-            self._no_contact(e, c)
-        else:
-            d, n = self.terrain.sdf(e, p)
-            if d < 0.0:
-                touching = 1
-                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, self.anchor[e, c], self.in_contact[e, c], mu)
-                self.anchor[e, c] = a
-                self.in_contact[e, c] = 1
-                self.contact_force[e, c] = F
-            else:
-                self._no_contact(e, c)
-        return F, touching
-
-    @ti.func
-    def _forces(self, e, q, qd, tau, K, cs, c_lo, c_hi):
-        """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
-        about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
-        the contact anchors and flags of env e.  (The differentiable path sums the same terms
-        in the same order from stored contact forces: ``DiffSimulator._k_forces``.)"""
-        P = self.consts
-        Qb, Fext, Text = dyn.base_forces(P, self.body_force[e], P.total_mass)
-        Qj = ti.Vector.zero(float, N_JOINTS)
-        feet = ti.Vector.zero(ti.i32, N_LEGS)
-        hbound = self.terrain.height_bound(e, q[0])
-        for k in ti.static(range(N_LEGS)):
-            Qa = tau[2 * k]
-            Qk = tau[2 * k + 1]
-            for link in ti.static(range(2)):
-                dQb, dT, dQa, dQk = dyn.link_force(P, k, link, K, qd)
-                Qb += dQb
-                Text += dT
-                Qa += dQa
-                Qk += dQk
-            # contacts: knee, shin, foot (a loop, not unrolled: unrolling the leg and body points
-            # over constants doubled the kernel's compile time for ~3 % of speed)
-            for j in range(P.n_leg_points):
-                r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self.leg_pts[j], K, q, qd)
-                F, touching = self._contact(e, k * P.n_leg_points + j, p, v, P.friction, hbound)
-                if touching:
-                    dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
-                    Qb += dQb
-                    Fext += F
-                    Text += dT
-                    Qa += dQa
-                    Qk += dQk
-                    if self.leg_pts_lower[j]:
-                        feet[k] = 1
-            if ti.static(P.segment_contacts):
-                for link in ti.static(range(2)):
-                    F, r0, r1, r2, touching = self._segment_contact(e, k, link, K, q, qd, hbound, c_lo, c_hi)
-                    if touching:
-                        dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
-                        Qb += dQb
-                        Fext += F
-                        Text += dT
-                        Qa += dQa
-                        Qk += dQk
-                        if link == 1:
-                            feet[k] = 1
-            Qj[2 * k] = Qa
-            Qj[2 * k + 1] = Qk
-        body = 0
-        low = dyn.body_low(P, q, cs)
-        if low >= hbound + BODY_SKIP_MARGIN:
-            # every body point is above the terrain's bound (by more than any round-off between
-            # this bound and a point's own y): they all let go, as _contact would find
-            for j in range(P.n_body_points):
-                self._no_contact(e, N_LEGS * P.n_leg_points + j)
-        else:
-            for j in range(P.n_body_points):
-                r0, p, v = dyn.body_contact_point(self.body_pts[j], cs, q, qd)
-                F, touching = self._contact(e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
-                if touching:
-                    dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
-                    Qb += dQb
-                    Fext += F
-                    Text += dT
-                    body = 1
-        if ti.static(P.body_outline):
-            if body == 0 and low < hbound:  # nested: Taichi's `and` does not short-circuit
-                if self._outline_touches(e, q, cs, c_lo, c_hi):
-                    body = 1
-        return Qb, Qj, Fext, Text, feet, body
-
-    @ti.func
-    def _segment_contact(self, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
-        """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
-        (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
-        nearest corner within the radius and keeps it until it lets go."""
-        P = self.consts
-        slot = ti.static(2 * k + link)
-        L = ti.static(P.upper_length if link == 0 else P.lower_length)
-        rh, u1, u2 = dyn.leg_frame(k, K)
-        X = ti.Vector([q[0], q[1]])
-        a = X + rh
-        u = u1
-        if ti.static(link == 1):
-            a = X + rh + P.upper_length * u1
-            u = u2
-        F = ti.Vector([0.0, 0.0])
-        r0 = ti.Vector([0.0, 0.0])
-        r1 = ti.Vector([0.0, 0.0])
-        r2 = ti.Vector([0.0, 0.0])
-        touching = 0
-        low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
-        if low >= hbound:
-            self._seg_release(e, slot)
-        else:
-            ci = -1
-            side = 1.0
-            if self.seg_in[e, slot]:
-                ci = self.seg_corner[e, slot]
-                side = self.seg_side[e, slot]
-            else:
-                best = P.segment_radius
-                mid_x = a[0] + 0.5 * L * u[0]
-                half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
-                for c in range(c_lo, c_hi):
-                    w = self.terrain.corners[e, c]
-                    if ti.abs(w[0] - mid_x) <= half_x:
-                        s_c, off, cr = dyn.segment_corner(a, u, L, w)
-                        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
-                        if dist < best:
-                            best = dist
-                            ci = c
-                            side = ti.select(cr >= 0.0, 1.0, -1.0)
-            if ci < 0:
-                self._seg_release(e, slot)
-            else:
-                s_c, off, cr = dyn.segment_corner(a, u, L, self.terrain.corners[e, ci])
-                d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
-                if d < 0.0:
-                    lp = ti.Vector([ti.cast(link, float), s_c])
-                    r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
-                    s_anchor = ti.select(self.seg_in[e, slot] != 0, self.seg_anchor[e, slot], s_c)
-                    F, sa = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
-                    touching = 1
-                    self.seg_in[e, slot] = 1
-                    self.seg_corner[e, slot] = ci
-                    self.seg_side[e, slot] = side
-                    self.seg_anchor[e, slot] = sa
-                    self.seg_force[e, slot] = F
-                else:
-                    self._seg_release(e, slot)
-        return F, r0, r1, r2, touching
-
-    @ti.func
-    def _corner_window(self, e, x, n_ticks):
-        """[lo, hi): the indices of env e's corners (sorted by x) within the legs' reach of a
-        body at x, widened by how far the body can travel in ``n_ticks`` PD ticks at 100 m/s."""
-        P = self.consts
-        # the legs reach further than the body's corners (the outline test scans this window too)
-        reach = ti.static(max(abs(P.hips[0][0]) + P.upper_length + P.lower_length + P.segment_radius,
-                              (P.body_half[0] ** 2 + P.body_half[1] ** 2) ** 0.5) + 0.5)
-        span = reach + 100.0 * P.pd_dt * n_ticks
-        n = self.terrain.n_corners[e]
-        lo = n
-        hi = 0
-        for c in range(n):
-            cx = self.terrain.corners[e, c][0]
-            if cx >= x - span and lo == n:
-                lo = c
-            if cx <= x + span:
-                hi = c + 1
-        return lo, ti.max(hi, lo)
-
-    @ti.func
-    def _seg_release(self, e, slot):
-        self._release(self.seg_in, self.seg_force, e, slot)
-
-    @ti.func
-    def _outline_touches(self, e, q, cs, c_lo, c_hi):
-        """Whether a terrain vertex (a corner among ``[c_lo, c_hi)``, the call's window, or a
-        heightfield sample) lies inside the body's rectangle: the body contact its contact
-        points can miss.  The caller has checked that the body reaches below the terrain's height bound."""
-        P = self.consts
-        hx = ti.static(P.body_half[0])
-        hy = ti.static(P.body_half[1])
-        hit = 0
-        X = ti.Vector([q[0], q[1]])
-        reach = ti.abs(cs[0]) * hx + ti.abs(cs[1]) * hy
-        for c in range(c_lo, c_hi):
-            w = self.terrain.corners[e, c]
-            if ti.abs(w[0] - X[0]) <= reach:
-                if dyn.point_in_body(P, cs, X, w):
-                    hit = 1
-        x0 = self.terrain.x0[e]
-        dx = self.terrain.dx[e]
-        i0 = ti.max(ti.cast(ti.floor((X[0] - reach - x0) / dx), ti.i32), 0)
-        i1 = ti.min(ti.cast(ti.ceil((X[0] + reach - x0) / dx), ti.i32), self.terrain.n_samples - 1)
-        for i in range(i0, i1 + 1):
-            w = ti.Vector([x0 + i * dx, self.terrain.h[e, i]])
-            if dyn.point_in_body(P, cs, X, w):
-                # a heightfield sample inside a gap is not solid
-                d, _n = self.terrain.sdf(e, w)
-                if d <= 1e-6:
-                    hit = 1
-        return hit
-
-    @ti.func
-    def _substep(self, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
-        """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
-        at q; the same quantities at the new q are returned for the next substep."""
-        P = self.consts
-        Qb, Qj, Fext, Text, feet, body = self._forces(e, q, qd, tau, K, cs, c_lo, c_hi)
-        vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
-        vel = self._limits(e, q, vel, B, Sinv, Dinv)
-        q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
-        return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
-
-    @ti.func
-    def _limits(self, e, q, vel, B, Sinv, Dinv):
-        """The joint-limit stage of a substep (env ``e``): the free velocity with the limits'
-        impulses applied (:func:`dynamics.limit_velocity`); a subclass may replace it (the
-        physics ablation bench does)."""
-        return dyn.limit_velocity(self.consts, q, vel, B, Sinv, Dinv)
-
-    @ti.kernel
-    def _advance(self, n_ticks: ti.i32) -> ti.i32:
-        """Advance all envs by n_ticks PD ticks; returns the number of new blow-ups."""
-        P = self.consts
-        n_bad = 0
-        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
-        for e in range(self.n_envs):
-            if self.blowup[e] == 0:
-                q = ti.Vector([self.q[e, i] for i in ti.static(range(N_Q))])
-                qd = ti.Vector([self.qd[e, i] for i in ti.static(range(N_Q))])
-                q0 = q
-                qd0 = qd
-                K, cs = dyn.kinematics(P, q)
-                A, B, D = dyn.mass_blocks(P, K, P.total_mass, P.body_inertia)
-                tau = ti.Vector.zero(float, N_JOINTS)
-                tau_abs = ti.Vector.zero(float, N_JOINTS)
-                qdd_sq = ti.Vector.zero(float, N_JOINTS)
-                feet = ti.Vector.zero(ti.i32, N_LEGS)
-                feet_sum = ti.Vector.zero(float, N_LEGS)
-                body = 0
-                bad = 0
-                # the corners within the robot's reach for this call (it moves < 1 m per tick
-                # at any speed the runaway check allows per call of a few ticks: margin below)
-                c_lo, c_hi = self._corner_window(e, q[0], n_ticks)
-                for _t in range(n_ticks):
-                    if bad == 0:
-                        for j in ti.static(range(N_JOINTS)):
-                            tau[j] = dyn.pd_torque(P, j, self.target[e, j], q, qd, P.kp[j], P.kd[j])
-                            tau_abs[j] += ti.abs(tau[j])
-                        for _s in range(P.substeps):
-                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(e, q, qd, tau, K, cs, A, B, D,
-                                                                                     c_lo, c_hi)
-                            for j in ti.static(range(N_JOINTS)):
-                                a = (qd_new[3 + j] - qd[3 + j]) / P.dt
-                                qdd_sq[j] += a * a
-                            q = q_new
-                            qd = qd_new
-                            K = K1
-                            cs = cs1
-                            A = A1
-                            B = B1
-                            D = D1
-                            feet = f
-                            feet_sum += ti.cast(f, float)
-                            body = body | b
-                        for i in ti.static(range(N_Q)):
-                            # NaN fails every comparison, so this also catches NaN
-                            if not (ti.abs(qd[i]) < RUNAWAY_SPEED):
-                                bad = 1
-                        if not (ti.abs(q[0]) < RUNAWAY_POS and ti.abs(q[1]) < RUNAWAY_POS):
-                            bad = 1
-                if bad:
-                    q = q0
-                    qd = qd0
-                    self.blowup[e] = 1
-                    n_bad += 1
-                for i in ti.static(range(N_Q)):
-                    self.q[e, i] = q[i]
-                    self.qd[e, i] = qd[i]
-                T = n_ticks * P.pd_dt
-                ns = n_ticks * P.substeps
-                for j in ti.static(range(N_JOINTS)):
-                    self.tau[e, j] = tau[j]
-                    self.tau_abs_mean[e, j] = tau_abs[j] / n_ticks
-                    self.qdd_mean[e, j] = (qd[3 + j] - qd0[3 + j]) / T
-                    self.qdd_sq_mean[e, j] = qdd_sq[j] / ns
-                for k in ti.static(range(N_LEGS)):
-                    self.foot_contact[e, k] = feet[k]
-                    self.foot_contact_frac[e, k] = feet_sum[k] / ns
-                self.body_contact[e] = body
-        return n_bad
-
-    # ==================================================================
-    # LiDAR kernels (the ray march is taichi_quad.lidar.cast)
-    # ==================================================================
-    @ti.kernel
-    def _lidar(self):
-        ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
-        for e, r in ti.ndrange(self.n_envs, self.n_rays):
-            self.lidar_out[e, r] = lidar_mod.cast(self.lidar_consts, self.terrain, e, self.q[e, 0], self.q[e, 1],
-                                                  self.q[e, 2], self.ray_angles[r])
-
-    @ti.kernel
-    def _lidar_ids(self, ids: ti.types.ndarray(), out: ti.types.ndarray()):
-        """The scans of envs ids[i] into the field and into row i of ``out`` (one launch)."""
-        ti.loop_config(serialize=True)
-        for i in range(ids.shape[0]):
-            for r in range(self.n_rays):
-                e = ids[i]
-                d = lidar_mod.cast(self.lidar_consts, self.terrain, e, self.q[e, 0], self.q[e, 1], self.q[e, 2],
-                                   self.ray_angles[r])
-                self.lidar_out[e, r] = d
-                out[i, r] = d
+    def _write(self, name, ids, rows) -> None:
+        """Rows (len(ids), count * width) into state block ``name`` of the envs ``ids``."""
+        arr, layout, dtype = self._block(name)
+        start, count, width = layout.blocks[name]
+        vals = np.ascontiguousarray(np.asarray(rows, dtype).reshape(len(ids), count * width))
+        self.kernels.write_rows(arr, start, np.ascontiguousarray(ids, dtype=np.int32), vals)

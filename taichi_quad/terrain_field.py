@@ -1,54 +1,57 @@
-"""The per-env terrain on the device: a Taichi field with the SDF as a ``ti.func``.
+"""The per-env terrain on the device: two packed ndarrays, and the SDF as a ``ti.func``.
 
 Shapes are (n_envs, ...).  :meth:`TerrainField.write` takes a
-:class:`~taichi_quad.terrain.TerrainBatch` (NumPy) and uploads it with its height-bound table.
+:class:`~taichi_quad.terrain.TerrainBatch` (NumPy) and uploads it with its height-bound and
+corner tables; kernels take the two arrays as arguments and read them through a
+:class:`TerrainView` (one compiled kernel for every env count, :mod:`taichi_quad.packed`).
 """
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 import taichi as ti
 
+from .packed import Layout
 from .terrain import GAP_TOP, TerrainBatch, height_bounds, terrain_corners
 
 
-@ti.data_oriented
+# the per-env terrain's packed float row (TerrainField.tables): its blocks, in order
+def terrain_layout(n_samples: int, max_boxes: int, max_gaps: int) -> Layout:
+    """The blocks of one env's terrain floats: padded heights, x0, dx, boxes (x0, x1, y0, y1),
+    gaps (x0, x1, floor), end x, height bounds, corners (x, y); the counts (boxes, gaps,
+    corners) are the three columns of the int array."""
+    return Layout([("h", n_samples, 1), ("x0", 1, 1), ("dx", 1, 1), ("boxes", max_boxes, 4), ("gaps", max_gaps, 3),
+                   ("end_x", 1, 1), ("hbound", n_samples, 1), ("corners", 4 * max_boxes + 2 * max_gaps, 2)])
+
+
+TERRAIN_COUNTS = Layout([("n_boxes", 1, 1), ("n_gaps", 1, 1), ("n_corners", 1, 1)])
+
+
 class TerrainField:
-    """Per-env terrain on the device, shapes (n_envs, ...), with the SDF as a ``ti.func``."""
+    """Per-env terrain on the device: two ndarrays, the floats (n_envs, layout width) and the
+    counts (n_envs, 3), in the layout of :func:`terrain_layout`; kernels read them through a
+    :class:`TerrainView` (``spec.view(floats, ints)``)."""
 
     def __init__(self, n_envs: int, n_samples: int, max_boxes: int, max_gaps: int,
                  bound_halfwidth: float = 10.0):
-        """``bound_halfwidth``: :meth:`height_bound` at x bounds the solid's height over
+        """``bound_halfwidth``: the height bound at x bounds the solid's height over
         [x - bound_halfwidth, x + bound_halfwidth] (m)."""
         if n_samples < 2:
             raise ValueError("n_samples: need at least 2 heightfield samples")
         self.n_envs = n_envs
-        self.n_samples = n_samples
-        self.max_boxes = max(1, max_boxes)
-        self.max_gaps = max(1, max_gaps)
-        self.h = ti.field(float, shape=(n_envs, n_samples))
-        self.x0 = ti.field(float, shape=n_envs)
-        self.dx = ti.field(float, shape=n_envs)
-        self.boxes = ti.Vector.field(4, float, shape=(n_envs, self.max_boxes))
-        self.n_boxes = ti.field(ti.i32, shape=n_envs)
-        self.gaps = ti.Vector.field(3, float, shape=(n_envs, self.max_gaps))
-        self.n_gaps = ti.field(ti.i32, shape=n_envs)
-        self.end_x = ti.field(float, shape=n_envs)
-        self.hbound = ti.field(float, shape=(n_envs, n_samples))
+        self.spec = TerrainSpec(int(n_samples), max(1, int(max_boxes)), max(1, int(max_gaps)), float(bound_halfwidth))
+        self.n_samples = self.spec.n_samples
+        self.max_boxes = self.spec.max_boxes
+        self.max_gaps = self.spec.max_gaps
         # convex corners the legs' segment contacts test: every box corner and the two top
         # corners of every gap (where its walls meet the ground)
-        self.max_corners = 4 * self.max_boxes + 2 * self.max_gaps
-        self.corners = ti.Vector.field(2, float, shape=(n_envs, self.max_corners))
-        self.n_corners = ti.field(ti.i32, shape=n_envs)
-        # the packed row of one env's course (tables, _write): the first column of each block
-        self._col = {}
-        at = 0
-        for name, w in (("h", n_samples), ("x0", 1), ("dx", 1), ("boxes", 4 * self.max_boxes),
-                        ("gaps", 3 * self.max_gaps), ("end", 1), ("hbound", n_samples), ("corners", 2 * self.max_corners)):
-            self._col[name] = at
-            at += w
-        self._width = at
-        self.bound_halfwidth = float(bound_halfwidth)
-        self.dx.fill(1.0)
+        self.max_corners = self.spec.max_corners
+        self.bound_halfwidth = self.spec.bound_halfwidth
+        self.layout = self.spec.layout
+        self._width = self.layout.width
+        self.dtype = ti.lang.impl.get_runtime().default_fp
+        self.floats = ti.ndarray(self.dtype, (n_envs, self._width))
+        self.ints = ti.ndarray(ti.i32, (n_envs, TERRAIN_COUNTS.width))
 
     def capacity_error(self, batch: TerrainBatch) -> Optional[str]:
         if batch.heights.shape[1] > self.n_samples:
@@ -83,14 +86,13 @@ class TerrainField:
     def table_key(self):
         """What the derived tables depend on besides the terrain: capacities, height-bound
         width, float type."""
-        return (self.n_samples, self.max_boxes, self.max_gaps, self.bound_halfwidth, str(self.h.dtype))
+        return (self.n_samples, self.max_boxes, self.max_gaps, self.bound_halfwidth, str(self.dtype))
 
     def tables(self, batch: TerrainBatch) -> list:
         """The arrays :meth:`write` uploads for ``batch``, one row per terrain: the floats
         (padded heights, x0, dx, boxes, gaps, end, height bounds, corners) packed into one
-        (n, width) array, and the box, gap and corner counts as one (n, 3) int array.  Packed
-        because each ndarray argument of a launch costs about as much as the launch itself
-        (docs/throughput.md), and here, where a :class:`CoursePool` keeps the result per batch."""
+        (n, width) array, and the box, gap and corner counts as one (n, 3) int array: the rows
+        of the device arrays themselves.  A :class:`CoursePool` keeps them per batch."""
         err = self.capacity_error(batch)
         if err:
             raise ValueError(f"set_terrain: {err}")
@@ -107,52 +109,84 @@ class TerrainField:
                            batch.n_boxes, self.bound_halfwidth)
         corners, n_corners = terrain_corners(h, np.asarray(batch.x0, np.float64), np.asarray(batch.dx, np.float64),
                                              boxes, batch.n_boxes, gaps, batch.n_gaps)
-        f = np.float64 if self.h.dtype == ti.f64 else np.float32
+        f = np.float64 if self.dtype == ti.f64 else np.float32
         floats = np.concatenate([h, np.asarray(batch.x0).reshape(n, 1), np.asarray(batch.dx).reshape(n, 1),
                                  boxes.reshape(n, -1), gaps.reshape(n, -1), end.reshape(n, 1), hb,
                                  corners.reshape(n, -1)], axis=1).astype(f)
-        if floats.shape[1] != self._width:  # the kernel's offsets would be wrong
+        if floats.shape[1] != self._width:  # the kernels' offsets would be wrong
             raise ValueError(f"terrain tables of {floats.shape[1]} values per env, expected {self._width}")
         ints = np.stack([batch.n_boxes, batch.n_gaps, n_corners], axis=1).astype(np.int32)
         return [floats, ints]
 
     def _upload(self, env_ids, tables):
         if len(env_ids):
-            self._write(np.ascontiguousarray(env_ids, dtype=np.int32), *[np.ascontiguousarray(t) for t in tables])
+            floats, ints = (np.ascontiguousarray(t) for t in tables)
+            _write_rows(np.ascontiguousarray(env_ids, dtype=np.int32), floats, ints, self.floats, self.ints)
 
-    @ti.kernel
-    def _write(self, ids: ti.types.ndarray(), f: ti.types.ndarray(), nums: ti.types.ndarray()):
-        """Row r of ``f`` and of ``nums`` (as :meth:`tables` packs them) into env ids[r]."""
-        ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
-        S = ti.static(self.n_samples)
-        o_h = ti.static(self._col["h"])
-        o_x0 = ti.static(self._col["x0"])
-        o_dx = ti.static(self._col["dx"])
-        o_box = ti.static(self._col["boxes"])
-        o_gap = ti.static(self._col["gaps"])
-        o_end = ti.static(self._col["end"])
-        o_hb = ti.static(self._col["hbound"])
-        o_cor = ti.static(self._col["corners"])
-        for r in range(ids.shape[0]):
-            e = ids[r]
-            for i in range(S):
-                self.h[e, i] = f[r, o_h + i]
-                self.hbound[e, i] = f[r, o_hb + i]
-            self.x0[e] = f[r, o_x0]
-            self.dx[e] = f[r, o_dx]
-            for b in range(self.max_boxes):
-                k = o_box + 4 * b
-                self.boxes[e, b] = ti.Vector([f[r, k], f[r, k + 1], f[r, k + 2], f[r, k + 3]])
-            for g in range(self.max_gaps):
-                k = o_gap + 3 * g
-                self.gaps[e, g] = ti.Vector([f[r, k], f[r, k + 1], f[r, k + 2]])
-            for c in range(self.max_corners):
-                k = o_cor + 2 * c
-                self.corners[e, c] = ti.Vector([f[r, k], f[r, k + 1]])
-            self.end_x[e] = f[r, o_end]
-            self.n_boxes[e] = nums[r, 0]
-            self.n_gaps[e] = nums[r, 1]
-            self.n_corners[e] = nums[r, 2]
+    def to_numpy(self) -> dict:
+        """Every block as NumPy arrays, (n_envs, ...): ``h``, ``hbound`` (n, samples),
+        ``x0``, ``dx``, ``end_x`` (n,), ``boxes`` (n, max_boxes, 4), ``gaps`` (n, max_gaps, 3),
+        ``corners`` (n, max_corners, 2), ``n_boxes``, ``n_gaps``, ``n_corners`` (n,)."""
+        f, i = self.floats.to_numpy(), self.ints.to_numpy()
+        out = {name: self.layout.shaped(name, f) for name in self.layout.blocks}
+        out.update({name: TERRAIN_COUNTS.shaped(name, i) for name in TERRAIN_COUNTS.blocks})
+        return out
+
+
+@ti.kernel
+def _write_rows(ids: ti.types.ndarray(), f: ti.types.ndarray(), nums: ti.types.ndarray(),
+                floats: ti.types.ndarray(), ints: ti.types.ndarray()):
+    """Row r of ``f`` and of ``nums`` (as :meth:`TerrainField.tables` packs them) into env ids[r]."""
+    ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
+    for r in range(ids.shape[0]):
+        e = ids[r]
+        for i in range(f.shape[1]):
+            floats[e, i] = f[r, i]
+        for i in ti.static(range(3)):
+            ints[e, i] = nums[r, i]
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """The capacities of a :class:`TerrainField` (compile-time constants of the kernels)."""
+
+    n_samples: int
+    max_boxes: int
+    max_gaps: int
+    bound_halfwidth: float
+
+    @property
+    def max_corners(self) -> int:
+        return 4 * self.max_boxes + 2 * self.max_gaps
+
+    @property
+    def layout(self) -> Layout:
+        return terrain_layout(self.n_samples, self.max_boxes, self.max_gaps)
+
+    def view(self, floats, ints) -> "TerrainView":
+        """Inside a kernel: the terrain ndarray arguments as a :class:`TerrainView`."""
+        return TerrainView(self, floats, ints)
+
+
+@ti.data_oriented
+class TerrainView:
+    """The terrain of every env inside a kernel, built there (``ti.static([spec.view(f, i)])[0]``)
+    from the two ndarray arguments: blocks ``h``, ``x0``, ``dx``, ``boxes``, ``gaps``, ``end_x``,
+    ``hbound``, ``corners``, ``n_boxes``, ``n_gaps``, ``n_corners`` indexed as fields
+    (:mod:`taichi_quad.packed`), the capacities as constants, the SDF as a ``ti.func``."""
+
+    def __init__(self, spec: TerrainSpec, floats, ints):
+        self.n_samples = spec.n_samples
+        self.max_boxes = spec.max_boxes
+        self.max_gaps = spec.max_gaps
+        self.max_corners = spec.max_corners
+        self.bound_halfwidth = spec.bound_halfwidth
+        f = spec.layout.view(floats)
+        i = TERRAIN_COUNTS.view(ints)
+        for name in spec.layout.blocks:
+            setattr(self, name, getattr(f, name))
+        for name in TERRAIN_COUNTS.blocks:
+            setattr(self, name, getattr(i, name))
 
     @ti.func
     def ground(self, e, x):

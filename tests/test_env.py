@@ -75,7 +75,7 @@ def test_action_maps_affinely_onto_joint_limits(env3):
     env.reset(seed=0)
     a = np.stack([-np.ones(8), np.zeros(8), np.ones(8)]).astype(np.float32)
     env.step(a)
-    t = env.sim.target.to_numpy()
+    t = env.sim.targets
     assert np.allclose(t[0], env.joint_lo, atol=1e-6) and np.allclose(t[2], env.joint_hi, atol=1e-6)
     assert np.allclose(t[1], 0.5 * (env.joint_lo + env.joint_hi), atol=1e-6)
 
@@ -419,7 +419,7 @@ def test_start_conditions_replay_a_seeded_reset(env3):
     got = env.courses()
     for f in ("heights", "x0", "dx", "n_boxes", "n_gaps", "end_x"):
         assert np.array_equal(getattr(got, f), getattr(courses, f)), f
-    assert np.allclose(env.sim.body_force.to_numpy()[:, 0], pushes, rtol=1e-6)
+    assert np.allclose(env.sim.body_forces[:, 0], pushes, rtol=1e-6)
     seeded = run(seed=78)
     assert np.array_equal(run(seed=1, options=dict(courses=courses, pushes=pushes)), seeded)
     assert not np.array_equal(run(seed=1), seeded)
@@ -436,7 +436,7 @@ def test_start_conditions_replay_a_seeded_reset(env3):
     after = env.courses()
     assert np.array_equal(after.heights[1], courses.heights[2]) and after.end_x[1] == courses.end_x[2]
     assert np.array_equal(after.heights[[0, 2]], before.heights[[0, 2]])
-    assert env.sim.body_force.to_numpy()[1, 0] == 5.0
+    assert env.sim.body_forces[1, 0] == 5.0
 
 
 def test_same_seed_same_trajectory():

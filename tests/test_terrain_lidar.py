@@ -255,8 +255,10 @@ def test_pool_courses_write_the_same_terrain_as_taken_batches():
         b.set_terrain(want, ids)
         for f in ("heights", "boxes", "gaps", "n_boxes", "n_gaps", "end_x"):
             assert np.array_equal(getattr(got, f), getattr(want, f)), f
-    for name in ("h", "hbound", "boxes", "gaps", "n_boxes", "n_gaps", "corners", "n_corners", "x0", "dx", "end_x"):
-        assert np.array_equal(getattr(a.terrain, name).to_numpy(), getattr(b.terrain, name).to_numpy()), name
+    ta, tb = a.terrain.to_numpy(), b.terrain.to_numpy()
+    assert set(ta) == {"h", "hbound", "boxes", "gaps", "n_boxes", "n_gaps", "corners", "n_corners", "x0", "dx", "end_x"}
+    for name in ta:
+        assert np.array_equal(ta[name], tb[name]), name
 
 
 def test_exact_lidar_matches_a_brute_force_ray_and_the_march_on_courses():
