@@ -8,12 +8,18 @@ the first iteration (building the training env's kernels included), the first se
 default one, primed by one unreported run first, as after any earlier training on the machine.
 
     python bench/trainer_startup.py [--iterations 5] [--rounds 2] [--out FILE]
+    python bench/trainer_startup.py --baseline DIR   # this checkout against another (memo on in both)
+
+With ``--baseline``, the two arms are this checkout's ``taichi_quad`` and another's (e.g. a
+``git worktree`` of an earlier commit), each with its own primed default cache use.
 
 Writes JSON (default bench/results/trainer_startup.json) and prints a Markdown table.
 """
 import functools
 import json
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -36,18 +42,24 @@ def child(memo: bool, out: str, iterations: int):
                       end_wall_s=rows[-1]["wall_s"], iteration_s=[x["collect_s"] + x["update_s"] for x in rows]))
 
 
-def train_child(memo, iterations):
+def train_child(memo, iterations, tree=None):
+    """One training run in a fresh process (``tree``: the checkout whose taichi_quad it imports)."""
+    env = None if tree is None else dict(os.environ, PYTHONPATH=str(tree))
     with tempfile.TemporaryDirectory(prefix="tq_startup_") as out:
-        return run_child([sys.executable, __file__, "--child", str(int(memo)), out, str(iterations)], timeout=3600)
+        return run_child([sys.executable, __file__, "--child", str(int(memo)), out, str(iterations)], timeout=3600,
+                         env=env)
 
 
 def main():
     ap = bench_parser(__doc__, "bench/results/trainer_startup.json")
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--baseline", default=None, help="another checkout: compare it with this one (memo on)")
     args = ap.parse_args()
     if args.arch != "cpu":
         ap.error("--arch: this bench times CPU start-up only")
+    if args.baseline:
+        return compare_trees(args)
     res = dict(provenance(arch="cpu"), iterations=args.iterations, rounds=args.rounds, runs=[])
     print("[trainer_startup] priming the kernel cache", flush=True)
     train_child(True, args.iterations)
@@ -73,6 +85,38 @@ def main():
         f"{res['machine']}, commit {res['commit']}, {res['date']}. Medians of {args.rounds} runs per arm, seconds; "
         f"later iterations took {steady[False]:.2f} s (memo off) and {steady[True]:.2f} s (on).", "",
         "| | memo off | memo on | saved |", "|---|---:|---:|---:|", *rows])
+    write_report(args.out, res, md + "\n")
+
+
+def compare_trees(args):
+    """This checkout against ``args.baseline``, arms alternating, each primed once first."""
+    here = Path(__file__).resolve().parents[1]
+    trees = dict(this=here, baseline=Path(args.baseline).resolve())
+    commits = {k: subprocess.run(["git", "-C", str(t), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                 text=True).stdout.strip() for k, t in trees.items()}
+    res = dict(provenance(arch="cpu"), iterations=args.iterations, rounds=args.rounds, trees=commits, runs=[])
+    for k, t in trees.items():
+        print(f"[trainer_startup] priming the kernel cache ({k})", flush=True)
+        train_child(True, args.iterations, t)
+    for r in range(args.rounds):
+        for k in (("this", "baseline") if r % 2 == 0 else ("baseline", "this")):
+            s0 = cpu_times()
+            out = train_child(True, args.iterations, trees[k])
+            out.update(round=r, tree=k, cpu_steal=steal_fraction(s0))
+            res["runs"].append(out)
+            print(f"[trainer_startup] round {r} {k}: first iteration at {out['first_iteration_wall_s']:.1f} s, "
+                  f"selection {out['select_s']:.1f} s, end {out['end_wall_s']:.1f} s", flush=True)
+    keys = ("first_iteration_wall_s", "select_s", "end_wall_s")
+    med = {t: {k: statistics.median(x[k] for x in res["runs"] if x["tree"] == t) for k in keys} for t in trees}
+    res["summary"] = med
+    rows = [f"| {label} | {med['baseline'][k]:.1f} | {med['this'][k]:.1f} |"
+            for k, label in zip(keys, ("first iteration done (from the process start)",
+                                       "first selection (its envs built)", f"end of {args.iterations} iterations"))]
+    md = "\n".join([
+        f"Trainer start-up, `python bench/trainer_startup.py --iterations {args.iterations} --rounds {args.rounds} "
+        f"--baseline ...`; {res['machine']}, {res['date']}; this checkout (commit {commits['this']}) against "
+        f"commit {commits['baseline']}. Medians of {args.rounds} runs per arm, seconds, warm kernel cache.", "",
+        f"| | {commits['baseline']} | {commits['this']} |", "|---|---:|---:|", *rows])
     write_report(args.out, res, md + "\n")
 
 

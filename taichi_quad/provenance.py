@@ -111,11 +111,12 @@ def child_result(data: dict) -> None:
     print(_CHILD_RESULT + json.dumps(data), flush=True)
 
 
-def run_child(cmd, timeout: float) -> dict:
+def run_child(cmd, timeout: float, env=None) -> dict:
     """Run a benchmark's child process ``cmd`` (a fresh interpreter: cold imports, its own
-    Taichi runtime) and return the last result it printed with :func:`child_result`; a non-zero
-    exit or no result raises, with the ends of its output."""
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    Taichi runtime; ``env``: its environment, default this one's) and return the last result it
+    printed with :func:`child_result`; a non-zero exit or no result raises, with the ends of its
+    output."""
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith(_CHILD_RESULT)]
     if r.returncode or not lines:
         raise RuntimeError(f"child {cmd} failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")

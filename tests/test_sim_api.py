@@ -158,3 +158,28 @@ def test_lidar_of_selected_envs_matches_full_scan():
     full = sim.lidar()
     part = sim.lidar(env_ids=[2, 0])
     assert np.array_equal(part, full[[2, 0]])
+
+
+def test_simulators_of_every_size_share_one_compiled_step():
+    """The state lives in ndarrays passed as kernel arguments: simulators of other env counts
+    (same robot, LiDAR and terrain capacities) share one kernel set, and the step kernel is
+    compiled once for all of them; each still steps only its own envs, as when alone."""
+    rng = np.random.default_rng(3)
+    sims = [tq.Simulator(n, serial=False) for n in (9, 13)]
+    assert sims[0].kernels is sims[1].kernels
+    assert tq.Simulator(9, tq.ModelConfig(friction=0.5), serial=False).kernels is not sims[0].kernels
+    courses = tq.generate_courses(13, rng)
+    stance = sims[0].model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.2, x=5.0)
+    for sim in sims:
+        sim.set_terrain(courses.rows(slice(0, sim.n_envs)))
+        sim.set_state(np.tile(stance, (sim.n_envs, 1)))
+    targets = rng.uniform(-0.5, 0.5, (13, tq.N_JOINTS)) + stance[3:]
+    for _ in range(5):
+        for sim in sims:
+            sim.step(targets[: sim.n_envs])
+    q9, qd9 = sims[0].get_state()
+    q13, qd13 = sims[1].get_state()
+    assert np.array_equal(q9, q13[:9]) and np.array_equal(qd9, qd13[:9])
+    assert np.array_equal(sims[0].lidar(), sims[1].lidar()[:9])
+    mapping = type(sims[0].kernels).advance._primal.mapper.mapping  # Taichi 1.7's instantiations
+    assert sum(1 for key in mapping if key[0]() is sims[0].kernels) == 1
