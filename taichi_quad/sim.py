@@ -111,16 +111,24 @@ class StepKernels:
     (ints); the terrain two more, ``TF`` and ``TI`` (:class:`TerrainField`).  A subclass may
     replace a stage (the physics ablation bench replaces :meth:`_limits`)."""
 
-    _shared = {}
+    _shared = {}  # "runtime": Taichi's runtime; (class, constants) -> instance
 
     @classmethod
     def shared(cls, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, serial,
                block_dim):
-        key = (cls, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, bool(serial),
-               int(block_dim))
+        """The instance for these constants in the current Taichi program (a new ``ti.init``
+        starts afresh: its kernels, and any field a subclass holds, belong to one program)."""
+        # Taichi's Python runtime object, new at each ti.init (not its C++ program: a reference
+        # to that kept it alive past ti.init, and its late destruction crashed the next program)
+        runtime = ti.lang.impl.get_runtime()
+        if StepKernels._shared.get("runtime") is not runtime:
+            StepKernels._shared = {"runtime": runtime}
+        args = (consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, bool(serial),
+                int(block_dim))
+        key = (cls,) + args
         k = StepKernels._shared.get(key)
         if k is None:
-            k = StepKernels._shared[key] = cls(*key[1:])
+            k = StepKernels._shared[key] = cls(*args)
         return k
 
     def __init__(self, consts, lidar_consts, terrain, leg_points, lower_mask, body_points, ray_angles, serial,

@@ -148,3 +148,26 @@ def test_shutdown_writes_the_kernel_cache_of_a_process_that_is_killed(tmp_path, 
         assert files and sum(p.stat().st_size for p in files) > 1000, files
     else:  # Taichi's own behaviour, which shutdown() exists for: nothing written
         assert not files, files
+
+
+_REINIT = """
+import numpy as np
+import taichi_quad as tq
+kept = []
+for fp64 in (False, True, False, True):
+    tq.init("cpu", fp64=fp64)
+    sim = tq.Simulator(3)
+    sim.set_state(np.tile(sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=0.2, x=0.0), (3, 1)))
+    sim.step()
+    assert np.isfinite(sim.lidar()).all() and sim.get_state()[0].dtype == (np.float64 if fp64 else np.float32)
+    kept.append(sim)  # simulators of earlier runtimes stay alive, as a test module's would
+print("ok")
+"""
+
+
+def test_simulators_work_after_taichi_is_initialised_again():
+    """The simulators' shared kernels start afresh at each ``tq.init``, and simulators of an
+    earlier runtime may stay alive (the shared table once held Taichi's C++ program past its
+    ``ti.init``, and a later launch crashed, in most runs: hence several inits, in a child)."""
+    r = subprocess.run([sys.executable, "-c", _REINIT], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
