@@ -228,12 +228,12 @@ class DiffSimulator:
         self._token = None  # the PyTorch front end's handle on the stored trajectory
         self._init(q0, qd0, np.ascontiguousarray(tg, dtype=self.np_float))
         self.body_force.from_numpy(np.ascontiguousarray(self.sim.body_forces, dtype=self.np_float))
-        terrain = (self.sim.terrain.floats, self.sim.terrain.ints)
+        terrain = self.sim.terrain.data
         for s in range(self.T):
             tick = s // self.substeps
             if s % self.substeps == 0:
                 self._k_pd(tick, s)
-            self._k_geom(s, *terrain)
+            self._k_geom(s, terrain)
             self._k_contact_legs(s)
             self._k_contact_body(s)
             self._k_forces(s, tick)
@@ -403,10 +403,10 @@ class DiffSimulator:
                 self.tau[tick, e, j] = dyn.pd_torque(self.consts, j, self.target[tick, e, j], q, qd, self.kp[e, j], self.kd[e, j])
 
     @ti.kernel
-    def _k_geom(self, s: ti.i32, TF: ti.types.ndarray(), TI: ti.types.ndarray()):
+    def _k_geom(self, s: ti.i32, ta: ti.types.ndarray()):
         """Contact geometry of substep s (not differentiated): for every point, whether it is
         inside the terrain, and the SDF's distance and normal there."""
-        T = ti.static([self.sim.terrain.spec.view(TF, TI)])[0]
+        T = ti.static([self.sim.terrain.spec.view(ta)])[0]
         ti.loop_config(serialize=self.serial)
         for e, c in ti.ndrange(self.n_envs, self.n_cp):
             p = ti.Vector([0.0, 0.0])

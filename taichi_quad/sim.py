@@ -75,11 +75,11 @@ _RESET_COLUMNS, _RESET_WIDTH = _columns([("q", N_Q), ("qd", N_Q), ("targets", N_
 _RESET_Q, _RESET_QD, _RESET_T, _RESET_F = (_RESET_COLUMNS[k][0] for k in _RESET_COLUMNS)
 
 
-def state_layouts(n_contact_points: int):
-    """The per-env state's float and int blocks (:class:`~taichi_quad.packed.Layout`) for a
-    robot with ``n_contact_points`` contact points."""
+def state_layout(n_contact_points: int) -> Layout:
+    """The blocks of one env's state (:class:`~taichi_quad.packed.Layout`) for a robot with
+    ``n_contact_points`` contact points: floats, then the integer blocks (kind ``"i"``)."""
     n_cp = n_contact_points
-    floats = Layout([
+    return Layout([
         ("q", N_Q, 1), ("qd", N_Q, 1),
         ("target", N_JOINTS, 1), ("body_force", 1, 3),  # controls: joint targets; Fx (N), Fy (N), torque (Nm)
         ("anchor", n_cp, 2),  # the point contacts' stick anchors
@@ -91,13 +91,10 @@ def state_layouts(n_contact_points: int):
         ("tau", N_JOINTS, 1), ("tau_abs_mean", N_JOINTS, 1), ("qdd_mean", N_JOINTS, 1), ("qdd_sq_mean", N_JOINTS, 1),
         ("contact_force", n_cp, 2),
         ("foot_contact_frac", N_LEGS, 1),  # fraction of the last call's substeps in contact
+        ("in_contact", n_cp, 1, "i"),
+        ("seg_in", 2 * N_LEGS, 1, "i"), ("seg_corner", 2 * N_LEGS, 1, "i"),  # segment slot in contact, its corner
+        ("foot_contact", N_LEGS, 1, "i"), ("body_contact", 1, 1, "i"), ("blowup", 1, 1, "i"),
     ])
-    ints = Layout([
-        ("in_contact", n_cp, 1),
-        ("seg_in", 2 * N_LEGS, 1), ("seg_corner", 2 * N_LEGS, 1),  # segment slot in contact, its corner's index
-        ("foot_contact", N_LEGS, 1), ("body_contact", 1, 1), ("blowup", 1, 1),
-    ])
-    return floats, ints
 
 
 @ti.data_oriented
@@ -107,9 +104,9 @@ class StepKernels:
     compiled kernel serves every env count; :meth:`shared` hands out one instance per set of
     constants, so that simulators of any size in a process share its compiled kernels.
 
-    The per-env state is two packed ndarrays (:func:`state_layouts`), ``F`` (floats) and ``I``
-    (ints); the terrain two more, ``TF`` and ``TI`` (:class:`TerrainField`).  A subclass may
-    replace a stage (the physics ablation bench replaces :meth:`_limits`)."""
+    The per-env state is one flat packed ndarray ``A`` (:func:`state_layout`), the terrain
+    another, ``TA`` (:class:`TerrainField`).  A subclass may replace a stage (the physics
+    ablation bench replaces :meth:`_limits`)."""
 
     _shared = {}  # "runtime": Taichi's runtime; (class, constants) -> instance
 
@@ -143,11 +140,11 @@ class StepKernels:
         self.n_rays = len(ray_angles)
         self.serial = serial
         self.block_dim = block_dim
-        self.floats, self.ints = state_layouts(consts.n_contact_points)
+        self.state = state_layout(consts.n_contact_points)
 
     # ---- views of the kernel arguments (built at compile time) ----
-    def _views(self, F, I, TF, TI):
-        return [self.floats.view(F), self.ints.view(I), self.terrain.view(TF, TI)]
+    def _views(self, sa, ta):
+        return [self.state.view(sa), self.terrain.view(ta)]
 
     @ti.func
     def _leg_point(self, j):
@@ -168,34 +165,37 @@ class StepKernels:
     # Kernels: small helpers
     # ==================================================================
     @ti.kernel
-    def read_rows(self, A: ti.types.ndarray(), start: ti.i32, ids: ti.types.ndarray(), out: ti.types.ndarray()):
-        """Columns [start, start + out.shape[1]) of rows ids[r] of A into row r of ``out``."""
+    def read_rows(self, A: ti.types.ndarray(), row: ti.i32, start: ti.i32, ids: ti.types.ndarray(),
+                  out: ti.types.ndarray()):
+        """Columns [start, start + out.shape[1]) of rows ids[r] of the flat array A (rows of
+        ``row`` values) into row r of ``out``."""
         ti.loop_config(serialize=True)  # a copy is cheaper than a parallel launch here
         for r, j in ti.ndrange(ids.shape[0], out.shape[1]):
-            out[r, j] = A[ids[r], start + j]
+            out[r, j] = A[ids[r] * row + start + j]
 
     @ti.kernel
-    def write_rows(self, A: ti.types.ndarray(), start: ti.i32, ids: ti.types.ndarray(), vals: ti.types.ndarray()):
-        """Row r of ``vals`` into columns [start, ...) of row ids[r] of A."""
+    def write_rows(self, A: ti.types.ndarray(), row: ti.i32, start: ti.i32, ids: ti.types.ndarray(),
+                   vals: ti.types.ndarray()):
+        """Row r of ``vals`` into columns [start, ...) of row ids[r] of the flat array A."""
         ti.loop_config(serialize=True)
         for r, j in ti.ndrange(ids.shape[0], vals.shape[1]):
-            A[ids[r], start + j] = vals[r, j]
+            A[ids[r] * row + start + j] = vals[r, j]
 
     @ti.kernel
-    def state_into(self, F: ti.types.ndarray(), q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
-        S = ti.static([self.floats.view(F)])[0]
+    def state_into(self, sa: ti.types.ndarray(), q_out: ti.types.ndarray(), qd_out: ti.types.ndarray()):
+        S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
-        for e in range(F.shape[0]):
+        for e in range(sa.shape[0] // ti.static(self.state.width)):
             for i in range(N_Q):
                 q_out[e, i] = S.q[e, i]
                 qd_out[e, i] = S.qd[e, i]
 
     @ti.func
-    def _clear_env(self, S, Si, e):
+    def _clear_env(self, S, e):
         """Env e's contact state, outputs and blow-up flag cleared (a new state was set)."""
         z = ti.Vector([0.0, 0.0])
         for c in range(self.consts.n_contact_points):
-            Si.in_contact[e, c] = 0
+            S.in_contact[e, c] = 0
             S.anchor.put(e, c, z)
             S.contact_force.put(e, c, z)
         for j in range(N_JOINTS):
@@ -204,66 +204,66 @@ class StepKernels:
             S.qdd_mean[e, j] = 0.0
             S.qdd_sq_mean[e, j] = 0.0
         for k in range(N_LEGS):
-            Si.foot_contact[e, k] = 0
+            S.foot_contact[e, k] = 0
             S.foot_contact_frac[e, k] = 0.0
         for c in range(2 * N_LEGS):
-            Si.seg_in[e, c] = 0
+            S.seg_in[e, c] = 0
             S.seg_force.put(e, c, z)
-        Si.body_contact[e] = 0
-        Si.blowup[e] = 0
+        S.body_contact[e] = 0
+        S.blowup[e] = 0
 
     @ti.kernel
-    def set_state(self, F: ti.types.ndarray(), I: ti.types.ndarray(), ids: ti.types.ndarray(),
+    def set_state(self, sa: ti.types.ndarray(), ids: ti.types.ndarray(),
                   q: ti.types.ndarray(), qd: ti.types.ndarray()):
-        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
         for r in range(ids.shape[0]):
             e = ids[r]
             for i in range(N_Q):
                 S.q[e, i] = q[r, i]
                 S.qd[e, i] = qd[r, i]
-            self._clear_env(S, Si, e)
+            self._clear_env(S, e)
 
     @ti.kernel
-    def reset_rows(self, F: ti.types.ndarray(), I: ti.types.ndarray(), ids: ti.types.ndarray(),
+    def reset_rows(self, sa: ti.types.ndarray(), ids: ti.types.ndarray(),
                    rows: ti.types.ndarray()):
         """Env ids[r] from row r of ``rows`` (_RESET_COLUMNS: q, qd, targets, body force), its
         contact state cleared as by set_state."""
-        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
         for r in range(ids.shape[0]):
             e = ids[r]
             for i in range(N_Q):
                 S.q[e, i] = rows[r, _RESET_Q + i]
                 S.qd[e, i] = rows[r, _RESET_QD + i]
-            self._clear_env(S, Si, e)
+            self._clear_env(S, e)
             for j in range(N_JOINTS):
                 S.target[e, j] = rows[r, _RESET_T + j]
             S.body_force.put(e, 0, ti.Vector([rows[r, _RESET_F], rows[r, _RESET_F + 1], rows[r, _RESET_F + 2]]))
 
     @ti.kernel
-    def read_outputs(self, F: ti.types.ndarray(), I: ti.types.ndarray(), out: ti.types.ndarray()):
+    def read_outputs(self, sa: ti.types.ndarray(), out: ti.types.ndarray()):
         """Every output of env e into row e of ``out`` (n_envs, _OUT_WIDTH), columns _OUT_COLUMNS."""
-        S, Si = ti.static([self.floats.view(F), self.ints.view(I)])
+        S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
-        for e in range(F.shape[0]):
+        for e in range(sa.shape[0] // ti.static(self.state.width)):
             for i in ti.static(range(N_Q)):
                 out[e, _OUT_Q + i] = S.q[e, i]
                 out[e, _OUT_QD + i] = S.qd[e, i]
             for k in ti.static(range(N_LEGS)):
-                out[e, _OUT_FEET + k] = ti.cast(Si.foot_contact[e, k], float)
+                out[e, _OUT_FEET + k] = ti.cast(S.foot_contact[e, k], float)
                 out[e, _OUT_FEET_FRAC + k] = S.foot_contact_frac[e, k]
             for j in ti.static(range(N_JOINTS)):
                 out[e, _OUT_TAU + j] = S.tau_abs_mean[e, j]
                 out[e, _OUT_QDD + j] = S.qdd_mean[e, j]
                 out[e, _OUT_QDD_SQ + j] = S.qdd_sq_mean[e, j]
-            out[e, _OUT_BODY] = ti.cast(Si.body_contact[e], float)
-            out[e, _OUT_BLOWUP] = ti.cast(Si.blowup[e], float)
+            out[e, _OUT_BODY] = ti.cast(S.body_contact[e], float)
+            out[e, _OUT_BLOWUP] = ti.cast(S.blowup[e], float)
 
     @ti.kernel
-    def sdf(self, TF: ti.types.ndarray(), TI: ti.types.ndarray(), ids: ti.types.ndarray(), p: ti.types.ndarray(),
+    def sdf(self, ta: ti.types.ndarray(), ids: ti.types.ndarray(), p: ti.types.ndarray(),
             d: ti.types.ndarray(), n: ti.types.ndarray()):
-        T = ti.static([self.terrain.view(TF, TI)])[0]
+        T = ti.static([self.terrain.view(ta)])[0]
         ti.loop_config(serialize=True)
         for r, k in ti.ndrange(p.shape[0], p.shape[1]):
             dd, nn = T.sdf(ids[r], ti.Vector([p[r, k, 0], p[r, k, 1]]))
@@ -275,41 +275,41 @@ class StepKernels:
     # The step kernel: contact bookkeeping around the stages of taichi_quad.dynamics
     # ==================================================================
     @ti.func
-    def _no_contact(self, S, Si, e, c):
+    def _no_contact(self, S, e, c):
         """Point contact c of env e lets go: its flag and its stored force are cleared."""
-        if Si.in_contact[e, c]:
-            Si.in_contact[e, c] = 0
+        if S.in_contact[e, c]:
+            S.in_contact[e, c] = 0
             S.contact_force.put(e, c, ti.Vector([0.0, 0.0]))
 
     @ti.func
-    def _seg_release(self, S, Si, e, slot):
+    def _seg_release(self, S, e, slot):
         """Segment slot ``slot`` of env e lets go (as :meth:`_no_contact`)."""
-        if Si.seg_in[e, slot]:
-            Si.seg_in[e, slot] = 0
+        if S.seg_in[e, slot]:
+            S.seg_in[e, slot] = 0
             S.seg_force.put(e, slot, ti.Vector([0.0, 0.0]))
 
     @ti.func
-    def _contact(self, S, Si, T, e, c, p, v, mu, hbound):
+    def _contact(self, S, T, e, c, p, v, mu, hbound):
         """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
         ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
         F = ti.Vector([0.0, 0.0])
         touching = 0
         if p[1] >= hbound:
-            self._no_contact(S, Si, e, c)
+            self._no_contact(S, e, c)
         else:
             d, n = T.sdf(e, p)
             if d < 0.0:
                 touching = 1
-                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, S.anchor[e, c], Si.in_contact[e, c], mu)
+                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, S.anchor[e, c], S.in_contact[e, c], mu)
                 S.anchor.put(e, c, a)
-                Si.in_contact[e, c] = 1
+                S.in_contact[e, c] = 1
                 S.contact_force.put(e, c, F)
             else:
-                self._no_contact(S, Si, e, c)
+                self._no_contact(S, e, c)
         return F, touching
 
     @ti.func
-    def _forces(self, S, Si, T, e, q, qd, tau, K, cs, c_lo, c_hi):
+    def _forces(self, S, T, e, q, qd, tau, K, cs, c_lo, c_hi):
         """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
         about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
         the contact anchors and flags of env e.  (The differentiable path sums the same terms
@@ -332,7 +332,7 @@ class StepKernels:
             # over constants doubled the kernel's compile time for ~3 % of speed)
             for j in range(P.n_leg_points):
                 r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self._leg_point(j), K, q, qd)
-                F, touching = self._contact(S, Si, T, e, k * P.n_leg_points + j, p, v, P.friction, hbound)
+                F, touching = self._contact(S, T, e, k * P.n_leg_points + j, p, v, P.friction, hbound)
                 if touching:
                     dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
                     Qb += dQb
@@ -344,7 +344,7 @@ class StepKernels:
                         feet[k] = 1
             if ti.static(P.segment_contacts):
                 for link in ti.static(range(2)):
-                    F, r0, r1, r2, touching = self._segment_contact(S, Si, T, e, k, link, K, q, qd, hbound, c_lo, c_hi)
+                    F, r0, r1, r2, touching = self._segment_contact(S, T, e, k, link, K, q, qd, hbound, c_lo, c_hi)
                     if touching:
                         dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
                         Qb += dQb
@@ -362,11 +362,11 @@ class StepKernels:
             # every body point is above the terrain's bound (by more than any round-off between
             # this bound and a point's own y): they all let go, as _contact would find
             for j in range(P.n_body_points):
-                self._no_contact(S, Si, e, N_LEGS * P.n_leg_points + j)
+                self._no_contact(S, e, N_LEGS * P.n_leg_points + j)
         else:
             for j in range(P.n_body_points):
                 r0, p, v = dyn.body_contact_point(self._body_point(j), cs, q, qd)
-                F, touching = self._contact(S, Si, T, e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
+                F, touching = self._contact(S, T, e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
                 if touching:
                     dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
                     Qb += dQb
@@ -380,7 +380,7 @@ class StepKernels:
         return Qb, Qj, Fext, Text, feet, body
 
     @ti.func
-    def _segment_contact(self, S, Si, T, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
+    def _segment_contact(self, S, T, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
         """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
         (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
         nearest corner within the radius and keeps it until it lets go."""
@@ -401,12 +401,12 @@ class StepKernels:
         touching = 0
         low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
         if low >= hbound:
-            self._seg_release(S, Si, e, slot)
+            self._seg_release(S, e, slot)
         else:
             ci = -1
             side = 1.0
-            if Si.seg_in[e, slot]:
-                ci = Si.seg_corner[e, slot]
+            if S.seg_in[e, slot]:
+                ci = S.seg_corner[e, slot]
                 side = S.seg_side[e, slot]
             else:
                 best = P.segment_radius
@@ -422,23 +422,23 @@ class StepKernels:
                             ci = c
                             side = ti.select(cr >= 0.0, 1.0, -1.0)
             if ci < 0:
-                self._seg_release(S, Si, e, slot)
+                self._seg_release(S, e, slot)
             else:
                 s_c, off, cr = dyn.segment_corner(a, u, L, T.corners[e, ci])
                 d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
                 if d < 0.0:
                     lp = ti.Vector([ti.cast(link, float), s_c])
                     r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
-                    s_anchor = ti.select(Si.seg_in[e, slot] != 0, S.seg_anchor[e, slot], s_c)
+                    s_anchor = ti.select(S.seg_in[e, slot] != 0, S.seg_anchor[e, slot], s_c)
                     F, sa = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
                     touching = 1
-                    Si.seg_in[e, slot] = 1
-                    Si.seg_corner[e, slot] = ci
+                    S.seg_in[e, slot] = 1
+                    S.seg_corner[e, slot] = ci
                     S.seg_side[e, slot] = side
                     S.seg_anchor[e, slot] = sa
                     S.seg_force.put(e, slot, F)
                 else:
-                    self._seg_release(S, Si, e, slot)
+                    self._seg_release(S, e, slot)
         return F, r0, r1, r2, touching
 
     @ti.func
@@ -491,11 +491,11 @@ class StepKernels:
         return hit
 
     @ti.func
-    def _substep(self, S, Si, T, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
+    def _substep(self, S, T, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
         """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
         at q; the same quantities at the new q are returned for the next substep."""
         P = self.consts
-        Qb, Qj, Fext, Text, feet, body = self._forces(S, Si, T, e, q, qd, tau, K, cs, c_lo, c_hi)
+        Qb, Qj, Fext, Text, feet, body = self._forces(S, T, e, q, qd, tau, K, cs, c_lo, c_hi)
         vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
         vel = self._limits(e, q, vel, B, Sinv, Dinv)
         q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
@@ -509,15 +509,15 @@ class StepKernels:
         return dyn.limit_velocity(self.consts, q, vel, B, Sinv, Dinv)
 
     @ti.kernel
-    def advance(self, F: ti.types.ndarray(), I: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(),
+    def advance(self, sa: ti.types.ndarray(), ta: ti.types.ndarray(),
                 n_ticks: ti.i32) -> ti.i32:
         """Advance all envs by n_ticks PD ticks; returns the number of new blow-ups."""
         P = self.consts
-        S, Si, T = ti.static(self._views(F, I, TF, TI))
+        S, T = ti.static(self._views(sa, ta))
         n_bad = 0
         ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
-        for e in range(F.shape[0]):
-            if Si.blowup[e] == 0:
+        for e in range(sa.shape[0] // ti.static(self.state.width)):
+            if S.blowup[e] == 0:
                 q = ti.Vector([S.q[e, i] for i in ti.static(range(N_Q))])
                 qd = ti.Vector([S.qd[e, i] for i in ti.static(range(N_Q))])
                 q0 = q
@@ -540,7 +540,7 @@ class StepKernels:
                             tau[j] = dyn.pd_torque(P, j, S.target[e, j], q, qd, P.kp[j], P.kd[j])
                             tau_abs[j] += ti.abs(tau[j])
                         for _s in range(P.substeps):
-                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(S, Si, T, e, q, qd, tau, K, cs,
+                            q_new, qd_new, f, b, K1, cs1, A1, B1, D1 = self._substep(S, T, e, q, qd, tau, K, cs,
                                                                                      A, B, D, c_lo, c_hi)
                             for j in ti.static(range(N_JOINTS)):
                                 a = (qd_new[3 + j] - qd[3 + j]) / P.dt
@@ -564,7 +564,7 @@ class StepKernels:
                 if bad:
                     q = q0
                     qd = qd0
-                    Si.blowup[e] = 1
+                    S.blowup[e] = 1
                     n_bad += 1
                 for i in ti.static(range(N_Q)):
                     S.q[e, i] = q[i]
@@ -577,9 +577,9 @@ class StepKernels:
                     S.qdd_mean[e, j] = (qd[3 + j] - qd0[3 + j]) / Tt
                     S.qdd_sq_mean[e, j] = qdd_sq[j] / ns
                 for k in ti.static(range(N_LEGS)):
-                    Si.foot_contact[e, k] = feet[k]
+                    S.foot_contact[e, k] = feet[k]
                     S.foot_contact_frac[e, k] = feet_sum[k] / ns
-                Si.body_contact[e] = body
+                S.body_contact[e] = body
         return n_bad
 
     # ==================================================================
@@ -591,20 +591,20 @@ class StepKernels:
                               ti.Vector(self.ray_angles)[r])
 
     @ti.kernel
-    def lidar(self, F: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(), out: ti.types.ndarray()):
+    def lidar(self, sa: ti.types.ndarray(), ta: ti.types.ndarray(), out: ti.types.ndarray()):
         """Every env's scan into ``out`` (n_envs, n_rays)."""
-        S = ti.static([self.floats.view(F)])[0]
-        T = ti.static([self.terrain.view(TF, TI)])[0]
+        S = ti.static([self.state.view(sa)])[0]
+        T = ti.static([self.terrain.view(ta)])[0]
         ti.loop_config(serialize=self.serial, block_dim=self.block_dim)
-        for e, r in ti.ndrange(F.shape[0], self.n_rays):
+        for e, r in ti.ndrange(sa.shape[0] // ti.static(self.state.width), self.n_rays):
             out[e, r] = self._cast(S, T, e, r)
 
     @ti.kernel
-    def lidar_ids(self, F: ti.types.ndarray(), TF: ti.types.ndarray(), TI: ti.types.ndarray(),
+    def lidar_ids(self, sa: ti.types.ndarray(), ta: ti.types.ndarray(),
                   ids: ti.types.ndarray(), out: ti.types.ndarray()):
         """The scans of envs ids[i] into row i of ``out`` (one launch)."""
-        S = ti.static([self.floats.view(F)])[0]
-        T = ti.static([self.terrain.view(TF, TI)])[0]
+        S = ti.static([self.state.view(sa)])[0]
+        T = ti.static([self.terrain.view(ta)])[0]
         ti.loop_config(serialize=True)
         for i in range(ids.shape[0]):
             for r in range(self.n_rays):
@@ -629,8 +629,8 @@ class Simulator:
     ``ti.init`` must have been called (see :func:`taichi_quad.init`); the float precision
     is Taichi's ``default_fp``.
 
-    The state lives in two packed ndarrays (``state_arrays``: floats and ints, the blocks of
-    :func:`state_layouts`) and the terrain in two more (``terrain``, a :class:`TerrainField`);
+    The state lives in one flat packed ndarray (``state``, the blocks of ``layout``, from
+    :func:`state_layout`) and the terrain in another (``terrain``, a :class:`TerrainField`);
     the kernels (:class:`StepKernels`) take them as arguments, so one compiled kernel set
     serves simulators of every size.  ``leg_points`` (segment, distance) and ``body_points``
     (body frame) are the contact-point tables.
@@ -666,11 +666,8 @@ class Simulator:
         angles = tuple(float(f(v)) for v in self.lidar_config.angles_rad)
 
         # ---- state (n_envs, ...) ----
-        self.float_layout, self.int_layout = state_layouts(m.n_contact_points)
-        fp = ti.lang.impl.get_runtime().default_fp
-        self._F = ti.ndarray(fp, (N, self.float_layout.width))
-        self._I = ti.ndarray(ti.i32, (N, self.int_layout.width))
-        self.state_arrays = (self._F, self._I)
+        self.layout = state_layout(m.n_contact_points)
+        self.state = self.layout.allocate(N, ti.lang.impl.get_runtime().default_fp)
 
         ns = terrain_samples if terrain_samples is not None else CourseConfig().n_samples
         # every contact point lies within this x-distance of the body centre
@@ -701,7 +698,7 @@ class Simulator:
         ids = self._ids(env_ids)
         q, qd = self._checked_state(len(ids), q, qd)
         if len(ids):
-            self.kernels.set_state(self._F, self._I, ids, q, qd)
+            self.kernels.set_state(self.state, ids, q, qd)
 
     def _checked_state(self, n, q, qd):
         """(q, qd) as (n, 11) arrays of the simulator's float type (qd zeros if None); a
@@ -725,7 +722,7 @@ class Simulator:
         """NumPy copies ``(q, qd)``, each (n, 11)."""
         q = np.empty((self.n_envs, N_Q), self.np_float)
         qd = np.empty((self.n_envs, N_Q), self.np_float)
-        self.kernels.state_into(self._F, q, qd)
+        self.kernels.state_into(self.state, q, qd)
         if env_ids is None:
             return q, qd
         ids = self._ids(env_ids)
@@ -733,7 +730,7 @@ class Simulator:
 
     def state_into(self, q_out, qd_out) -> None:
         """Write q and qd of all envs into arrays of shape (n_envs, 11) (NumPy or torch)."""
-        self.kernels.state_into(self._F, q_out, qd_out)
+        self.kernels.state_into(self.state, q_out, qd_out)
 
     def set_targets(self, targets, env_ids=None) -> None:
         """Joint position targets in radians, (n, 8) in the order hip0, knee0, ..., knee3."""
@@ -763,7 +760,7 @@ class Simulator:
             self._rows("targets", targets, len(ids), N_JOINTS)
         rows[:, slice(*c["force"])] = 0.0 if body_force is None else self._rows("body_force", body_force, len(ids), 3)
         if len(ids):
-            self.kernels.reset_rows(self._F, self._I, ids, rows)  # set_state's clearing and the controls, one launch
+            self.kernels.reset_rows(self.state, ids, rows)  # set_state's clearing and the controls, one launch
 
     def read_outputs(self) -> dict:
         """All per-env results of the last call in one launch (NumPy arrays): ``q``, ``qd``
@@ -773,7 +770,7 @@ class Simulator:
         (The kernel fills one packed array, of which these are views: each ndarray argument of a
         launch costs about as much as the launch itself, docs/throughput.md.)"""
         packed = np.empty((self.n_envs, _OUT_WIDTH), self.np_float)
-        self.kernels.read_outputs(self._F, self._I, packed)
+        self.kernels.read_outputs(self.state, packed)
         out = {k: packed[:, a:b] for k, (a, b) in _OUT_COLUMNS.items()}
         for k in ("body_contacts", "blowup"):
             out[k] = out[k][:, 0]
@@ -819,7 +816,7 @@ class Simulator:
         n = self.config.ticks_per_step if n_ticks is None else int(n_ticks)
         if n < 1:
             raise ValueError(f"n_ticks: must be >= 1, got {n_ticks}")
-        self.blowup_count += int(self.kernels.advance(self._F, self._I, self.terrain.floats, self.terrain.ints, n))
+        self.blowup_count += int(self.kernels.advance(self.state, self.terrain.data, n))
 
     def tick(self, targets=None) -> None:
         """One PD tick of ``pd_dt`` (10 ms by default)."""
@@ -835,7 +832,7 @@ class Simulator:
         ids = self._ids(env_ids)
         out = np.empty((len(ids), self.n_rays), self.np_float)
         if len(ids):
-            self.kernels.lidar_ids(self._F, self.terrain.floats, self.terrain.ints, ids, out)
+            self.kernels.lidar_ids(self.state, self.terrain.data, ids, out)
         return out
 
     def scan(self) -> None:
@@ -847,7 +844,7 @@ class Simulator:
 
     def lidar_into(self, out) -> None:
         """Cast the rays and write (n_envs, n_rays) normalised distances into ``out``."""
-        self.kernels.lidar(self._F, self.terrain.floats, self.terrain.ints, out)
+        self.kernels.lidar(self.state, self.terrain.data, out)
 
     def sdf(self, points, env_ids=None):
         """Terrain SDF of envs ``env_ids`` at ``points`` (n, k, 2): (distance (n, k), normal (n, k, 2))."""
@@ -858,7 +855,7 @@ class Simulator:
         d = np.zeros(p.shape[:2], dtype=self.np_float)
         n = np.zeros(p.shape, dtype=self.np_float)
         if len(ids):
-            self.kernels.sdf(self.terrain.floats, self.terrain.ints, ids, np.ascontiguousarray(p, dtype=self.np_float), d, n)
+            self.kernels.sdf(self.terrain.data, ids, np.ascontiguousarray(p, dtype=self.np_float), d, n)
         return d, n
 
     # ---- outputs (NumPy copies) ----
@@ -922,23 +919,38 @@ class Simulator:
         return self._read("body_force")
 
     # ---- the packed state, host side ----
-    def _block(self, name):
-        """(array, layout, host dtype) of state block ``name``."""
-        if name in self.float_layout.blocks:
-            return self._F, self.float_layout, self.np_float
-        return self._I, self.int_layout, np.int32
+    def read_block(self, name: str) -> np.ndarray:
+        """A NumPy copy of one block of the state (its names: ``layout.blocks``; e.g. ``q``
+        (n_envs, 11), ``anchor`` (n_envs, n_contact_points, 2), ``blowup`` (n_envs,) int32):
+        with :meth:`write_block`, what a checkpoint of the simulator keeps."""
+        if name not in self.layout.blocks:
+            raise ValueError(f"block: unknown {name!r}; known: {', '.join(self.layout.blocks)}")
+        return self._read(name)
+
+    def write_block(self, name: str, values, env_ids=None) -> None:
+        """Set one block of the state of the envs ``env_ids`` (all if None) from an array shaped
+        as :meth:`read_block` gives it (rows of those envs).  No checks of the physics: a
+        restore of what :meth:`read_block` read."""
+        if name not in self.layout.blocks:
+            raise ValueError(f"block: unknown {name!r}; known: {', '.join(self.layout.blocks)}")
+        ids = self._ids(env_ids)
+        _start, count, width = self.layout.blocks[name]
+        v = np.asarray(values)
+        if v.size != len(ids) * count * width:
+            raise ValueError(f"{name}: expected {len(ids)} rows of {count * width} values, got shape {v.shape}")
+        if len(ids):
+            self._write(name, ids, v)
 
     def _read(self, name) -> np.ndarray:
-        """A NumPy copy of state block ``name``: (n_envs,), (n_envs, count) or (n_envs, count, width)."""
-        arr, layout, dtype = self._block(name)
-        start, count, width = layout.blocks[name]
-        out = np.empty((self.n_envs, count * width), dtype)
-        self.kernels.read_rows(arr, start, self._all, out)
-        return layout.shaped(name, out, start=0)
+        """A NumPy copy of state block ``name``: (n_envs,), (n_envs, count) or (n_envs, count,
+        width); integer blocks as int32."""
+        start, count, width = self.layout.blocks[name]
+        out = np.empty((self.n_envs, count * width), self.np_float)
+        self.kernels.read_rows(self.state, self.layout.width, start, self._all, out)
+        return self.layout.shaped(name, out, start=0)
 
     def _write(self, name, ids, rows) -> None:
         """Rows (len(ids), count * width) into state block ``name`` of the envs ``ids``."""
-        arr, layout, dtype = self._block(name)
-        start, count, width = layout.blocks[name]
-        vals = np.ascontiguousarray(np.asarray(rows, dtype).reshape(len(ids), count * width))
-        self.kernels.write_rows(arr, start, np.ascontiguousarray(ids, dtype=np.int32), vals)
+        start, count, width = self.layout.blocks[name]
+        vals = np.ascontiguousarray(np.asarray(rows, self.np_float).reshape(len(ids), count * width))
+        self.kernels.write_rows(self.state, self.layout.width, start, np.ascontiguousarray(ids, dtype=np.int32), vals)

@@ -17,20 +17,20 @@ from .terrain import GAP_TOP, TerrainBatch, height_bounds, terrain_corners
 
 # the per-env terrain's packed float row (TerrainField.tables): its blocks, in order
 def terrain_layout(n_samples: int, max_boxes: int, max_gaps: int) -> Layout:
-    """The blocks of one env's terrain floats: padded heights, x0, dx, boxes (x0, x1, y0, y1),
-    gaps (x0, x1, floor), end x, height bounds, corners (x, y); the counts (boxes, gaps,
-    corners) are the three columns of the int array."""
+    """The blocks of one env's terrain row: padded heights, x0, dx, boxes (x0, x1, y0, y1),
+    gaps (x0, x1, floor), end x, height bounds, corners (x, y), then the counts (boxes, gaps,
+    corners; integer blocks)."""
     return Layout([("h", n_samples, 1), ("x0", 1, 1), ("dx", 1, 1), ("boxes", max_boxes, 4), ("gaps", max_gaps, 3),
-                   ("end_x", 1, 1), ("hbound", n_samples, 1), ("corners", 4 * max_boxes + 2 * max_gaps, 2)])
+                   ("end_x", 1, 1), ("hbound", n_samples, 1), ("corners", 4 * max_boxes + 2 * max_gaps, 2),
+                   ("n_boxes", 1, 1, "i"), ("n_gaps", 1, 1, "i"), ("n_corners", 1, 1, "i")])
 
 
-TERRAIN_COUNTS = Layout([("n_boxes", 1, 1), ("n_gaps", 1, 1), ("n_corners", 1, 1)])
+N_COUNTS = 3  # the integer blocks at the end of a terrain row
 
 
 class TerrainField:
-    """Per-env terrain on the device: two ndarrays, the floats (n_envs, layout width) and the
-    counts (n_envs, 3), in the layout of :func:`terrain_layout`; kernels read them through a
-    :class:`TerrainView` (``spec.view(floats, ints)``)."""
+    """Per-env terrain on the device: one flat ndarray ``data`` of rows of :func:`terrain_layout`;
+    kernels read it through a :class:`TerrainView` (``spec.view(data)``)."""
 
     def __init__(self, n_envs: int, n_samples: int, max_boxes: int, max_gaps: int,
                  bound_halfwidth: float = 10.0):
@@ -48,10 +48,9 @@ class TerrainField:
         self.max_corners = self.spec.max_corners
         self.bound_halfwidth = self.spec.bound_halfwidth
         self.layout = self.spec.layout
-        self._width = self.layout.width
+        self._width = self.layout.width - N_COUNTS  # the float columns tables() packs
         self.dtype = ti.lang.impl.get_runtime().default_fp
-        self.floats = ti.ndarray(self.dtype, (n_envs, self._width))
-        self.ints = ti.ndarray(ti.i32, (n_envs, TERRAIN_COUNTS.width))
+        self.data = self.layout.allocate(n_envs, self.dtype)
 
     def capacity_error(self, batch: TerrainBatch) -> Optional[str]:
         if batch.heights.shape[1] > self.n_samples:
@@ -121,29 +120,29 @@ class TerrainField:
     def _upload(self, env_ids, tables):
         if len(env_ids):
             floats, ints = (np.ascontiguousarray(t) for t in tables)
-            _write_rows(np.ascontiguousarray(env_ids, dtype=np.int32), floats, ints, self.floats, self.ints)
+            _write_rows(np.ascontiguousarray(env_ids, dtype=np.int32), floats, ints, self.data)
 
     def to_numpy(self) -> dict:
         """Every block as NumPy arrays, (n_envs, ...): ``h``, ``hbound`` (n, samples),
         ``x0``, ``dx``, ``end_x`` (n,), ``boxes`` (n, max_boxes, 4), ``gaps`` (n, max_gaps, 3),
         ``corners`` (n, max_corners, 2), ``n_boxes``, ``n_gaps``, ``n_corners`` (n,)."""
-        f, i = self.floats.to_numpy(), self.ints.to_numpy()
-        out = {name: self.layout.shaped(name, f) for name in self.layout.blocks}
-        out.update({name: TERRAIN_COUNTS.shaped(name, i) for name in TERRAIN_COUNTS.blocks})
-        return out
+        rows = self.data.to_numpy().reshape(self.n_envs, -1)
+        return {name: self.layout.shaped(name, rows) for name in self.layout.blocks}
 
 
 @ti.kernel
 def _write_rows(ids: ti.types.ndarray(), f: ti.types.ndarray(), nums: ti.types.ndarray(),
-                floats: ti.types.ndarray(), ints: ti.types.ndarray()):
-    """Row r of ``f`` and of ``nums`` (as :meth:`TerrainField.tables` packs them) into env ids[r]."""
+                data: ti.types.ndarray()):
+    """Row r of ``f`` and of ``nums`` (as :meth:`TerrainField.tables` packs them) into env ids[r]
+    of the flat ``data`` (rows of the floats, then the counts as floats)."""
     ti.loop_config(serialize=True)  # few rows: a parallel launch costs more than the copy
+    W = f.shape[1] + N_COUNTS
     for r in range(ids.shape[0]):
         e = ids[r]
         for i in range(f.shape[1]):
-            floats[e, i] = f[r, i]
-        for i in ti.static(range(3)):
-            ints[e, i] = nums[r, i]
+            data[e * W + i] = f[r, i]
+        for i in ti.static(range(N_COUNTS)):
+            data[e * W + f.shape[1] + i] = ti.cast(nums[r, i], float)
 
 
 @dataclass(frozen=True)
@@ -163,30 +162,27 @@ class TerrainSpec:
     def layout(self) -> Layout:
         return terrain_layout(self.n_samples, self.max_boxes, self.max_gaps)
 
-    def view(self, floats, ints) -> "TerrainView":
-        """Inside a kernel: the terrain ndarray arguments as a :class:`TerrainView`."""
-        return TerrainView(self, floats, ints)
+    def view(self, data) -> "TerrainView":
+        """Inside a kernel: the terrain ndarray argument as a :class:`TerrainView`."""
+        return TerrainView(self, data)
 
 
 @ti.data_oriented
 class TerrainView:
-    """The terrain of every env inside a kernel, built there (``ti.static([spec.view(f, i)])[0]``)
-    from the two ndarray arguments: blocks ``h``, ``x0``, ``dx``, ``boxes``, ``gaps``, ``end_x``,
+    """The terrain of every env inside a kernel, built there (``ti.static([spec.view(data)])[0]``)
+    from the ndarray argument: blocks ``h``, ``x0``, ``dx``, ``boxes``, ``gaps``, ``end_x``,
     ``hbound``, ``corners``, ``n_boxes``, ``n_gaps``, ``n_corners`` indexed as fields
     (:mod:`taichi_quad.packed`), the capacities as constants, the SDF as a ``ti.func``."""
 
-    def __init__(self, spec: TerrainSpec, floats, ints):
+    def __init__(self, spec: TerrainSpec, data):
         self.n_samples = spec.n_samples
         self.max_boxes = spec.max_boxes
         self.max_gaps = spec.max_gaps
         self.max_corners = spec.max_corners
         self.bound_halfwidth = spec.bound_halfwidth
-        f = spec.layout.view(floats)
-        i = TERRAIN_COUNTS.view(ints)
+        v = spec.layout.view(data)
         for name in spec.layout.blocks:
-            setattr(self, name, getattr(f, name))
-        for name in TERRAIN_COUNTS.blocks:
-            setattr(self, name, getattr(i, name))
+            setattr(self, name, getattr(v, name))
 
     @ti.func
     def ground(self, e, x):

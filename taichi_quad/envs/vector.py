@@ -474,7 +474,7 @@ class QuadVecEnv(VectorEnv):
                   "seg_corner", "seg_side", "seg_anchor")
         pool = self._pool
         return dict(
-            sim={f: getattr(sim, f).to_numpy() for f in fields},
+            sim={f: sim.read_block(f) for f in fields},
             terrain={f: getattr(self._terrain, f).copy() for f in _TERRAIN_FIELDS},
             t=self._t.copy(), ret=self._ret.copy(), q=self._q.copy(), qd=self._qd.copy(), feet=self._feet.copy(),
             obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
@@ -495,7 +495,7 @@ class QuadVecEnv(VectorEnv):
         self._terrain = TerrainBatch(**{f: v.copy() for f, v in d["terrain"].items()})
         self.sim.set_terrain(self._terrain)
         for f, v in d["sim"].items():
-            getattr(self.sim, f).from_numpy(v)
+            self.sim.write_block(f, v)
         self._t, self._ret, self._q, self._qd = d["t"].copy(), d["ret"].copy(), d["q"].copy(), d["qd"].copy()
         self._feet, self._obs, self._push = d["feet"].copy(), d["obs"].copy(), d["push"].copy()
         self._last_lidar = d["last_lidar"].copy()
