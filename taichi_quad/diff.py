@@ -450,7 +450,7 @@ class DiffSimulator:
     @ti.kernel
     def _k_forces(self, s: ti.i32, tick: ti.i32):
         """Generalised forces of substep s: Qg[s] = (Qb (3), Qj (8), Fext (2), Text), the terms
-        of :meth:`Simulator._forces` in the same order, from the contact kernels' per-point terms."""
+        of :meth:`StepKernels._forces` in the same order, from the contact kernels' per-point terms."""
         ti.loop_config(serialize=self.serial_ad)
         for e in range(self.n_envs):
             q, qd = self._state(s, e)

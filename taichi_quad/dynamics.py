@@ -7,7 +7,7 @@ Both simulators call these and nothing else for their equations:
 * :class:`taichi_quad.diff.DiffSimulator` calls them from small time-indexed stage kernels
   and differentiates them (Taichi autodiff or hand-written adjoints).
 
-A new physics term goes here, once; the two simulators' glue (``Simulator._forces`` and
+A new physics term goes here, once; the two simulators' glue (``StepKernels._forces`` and
 ``DiffSimulator._k_forces``) sum the same terms in the same order.
 
 Every function takes ``P``, a :class:`Constants` (compile-time constants of the robot and the
@@ -285,7 +285,7 @@ def link_force(P: ti.template(), k: ti.template(), link: ti.template(), K, qd):
 def contact_wrench(F, r0, r1, r2):
     """What a contact force F at a point with offsets r0 (from the body centre), r1 (from
     the hip), r2 (from the knee) adds: (dQb (3), dText, dQa, dQk).  A body point uses dQb
-    and dText only.  Point and segment contacts of ``Simulator._forces`` both add through it."""
+    and dText only.  Point and segment contacts of ``StepKernels._forces`` both add through it."""
     t0 = cross(r0, F)
     return ti.Vector([F[0], F[1], t0]), t0, cross(r1, F), cross(r2, F)
 
