@@ -34,6 +34,7 @@ import numpy as np
 import taichi as ti
 
 import taichi_quad as tq
+from taichi_quad.sim import StepKernels
 from taichi_quad import dynamics as dyn
 from taichi_quad.config import N_JOINTS
 from taichi_quad.provenance import bench_parser, bench_start, write_report
@@ -60,7 +61,7 @@ def _clamp(P: ti.template(), q, vel):
 
 
 @ti.data_oriented
-class ClampKernels(tq.sim.StepKernels):
+class ClampKernels(StepKernels):
     """The step kernels with the limits as a bare clamp."""
 
     @ti.func
@@ -69,7 +70,7 @@ class ClampKernels(tq.sim.StepKernels):
 
 
 @ti.data_oriented
-class ClampProbeKernels(tq.sim.StepKernels):
+class ClampProbeKernels(StepKernels):
     """The clamp plus the real sweeps computed and discarded into ``self.sink``: the same
     trajectory as the clamp, at the sweeps' cost."""
 
