@@ -365,6 +365,21 @@ def test_cli_smoke_run_writes_logs_checkpoints_and_evaluates(tmp_path):
         assert set(res[terrain]) >= {"success_rate", "fall_rate", "mean_speed", "mean_progress", "obstacles", "gait"}
         assert res[terrain]["episodes"] == 3 and len(res[terrain]["gait_episodes"]) == 3
         assert res[terrain]["gait"]["episodes"] == sum(e is not None for e in res[terrain]["gait_episodes"])
+    # the points of a success-against-difficulty curve in one call: each as its own evaluation gives it
+    ck = str(run / "checkpoints" / "last.pt")
+    curve, one = tmp_path / "curve.json", tmp_path / "one.json"
+    for argv, dest in ((["--levels", "0", "1"], curve), (["--course-kw", "difficulty=1"], one)):
+        r = subprocess.run([sys.executable, str(ROOT / "rl" / "evaluate.py"), ck, "--episodes", "2", "--course", "vision",
+                            "--out", str(dest)] + argv, capture_output=True, text=True, timeout=600, cwd=ROOT)
+        assert r.returncode == 0, r.stdout + r.stderr
+    levels, single = json.loads(curve.read_text())["levels"], json.loads(one.read_text())
+    assert set(levels) == {"0", "1"}
+    for terrain in ("rough", "flat"):
+        for key in ("success_rate", "fall_rate", "mean_progress"):
+            assert levels["1"][terrain][key] == single[terrain][key], (terrain, key)
+    bad = subprocess.run([sys.executable, str(ROOT / "rl" / "evaluate.py"), ck, "--levels", "-1"], capture_output=True,
+                         text=True, timeout=600, cwd=ROOT)
+    assert bad.returncode != 0 and "--levels" in bad.stderr
 
 
 def test_ctrl_c_writes_a_checkpoint(tmp_path):

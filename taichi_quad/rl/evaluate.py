@@ -13,6 +13,7 @@ joint limits, the gaits' names; per episode with ``--per-episode``).  Training s
 """
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -273,6 +274,10 @@ def main(argv=None, description: str = ""):
     ap.add_argument("--actions", default="mean", choices=ACTIONS,
                     help="mean: the deterministic policy (the paper's test); sample: draw actions as in training")
     ap.add_argument("--out", default="")
+    ap.add_argument("--levels", type=float, nargs="+", default=None, metavar="D",
+                    help="evaluate at each of these course difficulties (CourseConfig.difficulty, on top of --course "
+                         "and --course-kw), one env for all: the points of a success-against-difficulty curve, as a "
+                         "sweep's --eval-levels computes them, under 'levels' in the output")
     ap.add_argument("--per-episode", action="store_true",
                     help="also write each episode's gait (name, stride CV, duty factors, phases, speed, Froude number, "
                          "cost of transport, time at the joint limits) into --out")
@@ -281,6 +286,8 @@ def main(argv=None, description: str = ""):
         ap.error("--per-episode needs --out (the per-episode records are not printed)")
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
+    if args.levels is not None and any(not (np.isfinite(d) and d >= 0) for d in args.levels):
+        ap.error(f"--levels: difficulties must be finite and >= 0, got {args.levels}")
     from ..runtime import init
 
     try:
@@ -292,10 +299,30 @@ def main(argv=None, description: str = ""):
     course = policy_course(cfg, args.course, args.course_kw)
     out = dict(checkpoint=str(args.checkpoint), seed_base=args.seed_base, course=args.course or cfg.course_name,
                course_kw=args.course_kw, actions=args.actions)
-    out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course, actions=args.actions,
-                            per_episode=args.per_episode))
+    if args.levels is None:
+        out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course, actions=args.actions,
+                                per_episode=args.per_episode))
+    else:
+        from ..courses import course_config, parse_course_kw
+        from ..sweep import level_key
+
+        family = args.course or cfg.course_name
+        kw = parse_course_kw(args.course_kw) if args.course_kw.strip() else {}
+        envs = {}  # one evaluation env serves every level (one compilation)
+        out["levels"] = {}
+        for d in args.levels:
+            out["levels"][level_key(d)] = run_terrains(
+                cfg, model, norm, args.episodes, args.seed_base, course=course_config(family, **{**kw, "difficulty": d}),
+                actions=args.actions, per_episode=args.per_episode, envs=envs)
+            lv = out["levels"][level_key(d)]
+            print(f"[evaluate] d = {d:g}: rough {100 * lv['rough']['success_rate']:.1f} % success, "
+                  f"{100 * lv['rough']['fall_rate']:.1f} % falls; flat {100 * lv['flat']['success_rate']:.1f} %",
+                  file=sys.stderr, flush=True)
     shown = {k: ({kk: vv for kk, vv in v.items() if kk not in ("gait_episodes", "obstacles")} if isinstance(v, dict) else v)
-             for k, v in out.items()}
+             for k, v in out.items() if k != "levels"}
+    if "levels" in out:  # the scalars of each level's results (the rest is in --out)
+        shown["levels"] = {d: {t: {kk: vv for kk, vv in r.items() if not isinstance(vv, (dict, list))}
+                               for t, r in lv.items() if isinstance(r, dict)} for d, lv in out["levels"].items()}
     print(json.dumps(shown, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1))
