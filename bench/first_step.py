@@ -18,13 +18,12 @@ scan.  ``--baseline DIR`` also runs each case with the ``taichi_quad`` of anothe
 Writes JSON (default bench/results/first_step.json) and prints a Markdown table.
 """
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from taichi_quad.provenance import bench_parser, child_result, provenance, run_child, write_report
+from taichi_quad.provenance import bench_parser, child_result, git_commit, provenance, run_child, write_report
 
 
 def child(cache: str, sizes):
@@ -46,11 +45,6 @@ def child(cache: str, sizes):
     return dict(import_init_s=t1 - t0 - sum(o["first_step_s"] for o in out[:-1]), sizes=out)
 
 
-def _commit(tree) -> str:
-    r = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    return r.stdout.strip() or "unknown"
-
-
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         child_result(child(sys.argv[2], [int(s) for s in sys.argv[3].split(",")]))
@@ -64,7 +58,7 @@ def main():
     trees = {"this": here}
     if args.baseline:
         trees["baseline"] = Path(args.baseline).resolve()
-    res = provenance(envs=[a, b], trees={k: dict(path=str(v), commit=_commit(v)) for k, v in trees.items()}, cases={})
+    res = provenance(envs=[a, b], trees={k: dict(path=str(v), commit=git_commit(root=v)) for k, v in trees.items()}, cases={})
 
     def run(tree, cache, sizes):
         # the child imports the taichi_quad of ``tree`` (PYTHONPATH comes before the installed one)

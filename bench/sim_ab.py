@@ -10,12 +10,11 @@ bench/results/sim_ab.json) and prints a Markdown table of medians and their rati
 """
 import os
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
-from taichi_quad.provenance import bench_parser, child_result, cpu_times, provenance, run_child, steal_fraction, \
-    write_report
+from taichi_quad.provenance import (bench_parser, child_result, cpu_times, git_commit, provenance, run_child,
+                                    steal_fraction, write_report)
 
 
 def child(sizes, seconds):
@@ -41,8 +40,7 @@ def main():
     if args.arch != "cpu":
         ap.error("--arch: this bench compares CPU runs")
     trees = dict(this=Path(__file__).resolve().parents[1], baseline=Path(args.baseline).resolve())
-    commits = {k: subprocess.run(["git", "-C", str(t), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                 text=True).stdout.strip() for k, t in trees.items()}
+    commits = {k: git_commit(root=t) for k, t in trees.items()}
     res = dict(provenance(arch="cpu"), trees=commits, envs=args.envs, seconds=args.seconds, rounds=args.rounds, runs=[])
     sizes = ",".join(map(str, args.envs))
     for k, t in trees.items():  # compile (and fill each one's kernel cache) before timing

@@ -19,13 +19,12 @@ import functools
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-from taichi_quad.provenance import (bench_parser, child_result, cpu_times, provenance, run_child, steal_fraction,
-                                    write_report)
+from taichi_quad.provenance import (bench_parser, child_result, cpu_times, git_commit, provenance, run_child,
+                                    steal_fraction, write_report)
 
 
 def child(memo: bool, out: str, iterations: int):
@@ -40,6 +39,14 @@ def child(memo: bool, out: str, iterations: int):
     rows = [json.loads(line) for line in (Path(out) / "run" / "metrics.jsonl").read_text().splitlines()]
     child_result(dict(first_iteration_wall_s=rows[0]["wall_s"], select_s=rows[-1]["select_s"],
                       end_wall_s=rows[-1]["wall_s"], iteration_s=[x["collect_s"] + x["update_s"] for x in rows]))
+
+
+KEYS = ("first_iteration_wall_s", "select_s", "end_wall_s")  # the table's rows
+
+
+def _labels(iterations):
+    return ("first iteration done (from the process start)", "first selection (its envs built)",
+            f"end of {iterations} iterations")
 
 
 def train_child(memo, iterations, tree=None):
@@ -72,14 +79,12 @@ def main():
             print(f"[trainer_startup] round {r} memo={'on ' if memo else 'off'}: first iteration at "
                   f"{out['first_iteration_wall_s']:.1f} s, selection {out['select_s']:.1f} s, "
                   f"end {out['end_wall_s']:.1f} s", flush=True)
-    keys = ("first_iteration_wall_s", "select_s", "end_wall_s")
-    med = {m: {k: statistics.median(x[k] for x in res["runs"] if x["memo"] == m) for k in keys} for m in (True, False)}
+    med = {m: {k: statistics.median(x[k] for x in res["runs"] if x["memo"] == m) for k in KEYS} for m in (True, False)}
     steady = {m: statistics.median(t for x in res["runs"] if x["memo"] == m for t in x["iteration_s"][1:])
               for m in (True, False)}
     res["summary"] = dict(memo_on=med[True], memo_off=med[False], steady_iteration_s=dict(on=steady[True], off=steady[False]))
     rows = [f"| {label} | {med[False][k]:.1f} | {med[True][k]:.1f} | {med[False][k] - med[True][k]:.1f} |"
-            for k, label in zip(keys, ("first iteration done (from the process start)",
-                                       "first selection (its envs built)", f"end of {args.iterations} iterations"))]
+            for k, label in zip(KEYS, _labels(args.iterations))]
     md = "\n".join([
         f"Trainer start-up, `python bench/trainer_startup.py --iterations {args.iterations} --rounds {args.rounds}`; "
         f"{res['machine']}, commit {res['commit']}, {res['date']}. Medians of {args.rounds} runs per arm, seconds; "
@@ -92,8 +97,7 @@ def compare_trees(args):
     """This checkout against ``args.baseline``, arms alternating, each primed once first."""
     here = Path(__file__).resolve().parents[1]
     trees = dict(this=here, baseline=Path(args.baseline).resolve())
-    commits = {k: subprocess.run(["git", "-C", str(t), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                 text=True).stdout.strip() for k, t in trees.items()}
+    commits = {k: git_commit(root=t) for k, t in trees.items()}
     res = dict(provenance(arch="cpu"), iterations=args.iterations, rounds=args.rounds, trees=commits, runs=[])
     for k, t in trees.items():
         print(f"[trainer_startup] priming the kernel cache ({k})", flush=True)
@@ -106,12 +110,10 @@ def compare_trees(args):
             res["runs"].append(out)
             print(f"[trainer_startup] round {r} {k}: first iteration at {out['first_iteration_wall_s']:.1f} s, "
                   f"selection {out['select_s']:.1f} s, end {out['end_wall_s']:.1f} s", flush=True)
-    keys = ("first_iteration_wall_s", "select_s", "end_wall_s")
-    med = {t: {k: statistics.median(x[k] for x in res["runs"] if x["tree"] == t) for k in keys} for t in trees}
+    med = {t: {k: statistics.median(x[k] for x in res["runs"] if x["tree"] == t) for k in KEYS} for t in trees}
     res["summary"] = med
     rows = [f"| {label} | {med['baseline'][k]:.1f} | {med['this'][k]:.1f} |"
-            for k, label in zip(keys, ("first iteration done (from the process start)",
-                                       "first selection (its envs built)", f"end of {args.iterations} iterations"))]
+            for k, label in zip(KEYS, _labels(args.iterations))]
     md = "\n".join([
         f"Trainer start-up, `python bench/trainer_startup.py --iterations {args.iterations} --rounds {args.rounds} "
         f"--baseline ...`; {res['machine']}, {res['date']}; this checkout (commit {commits['this']}) against "

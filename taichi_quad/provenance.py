@@ -12,12 +12,14 @@ from typing import Optional, Tuple
 ROOT = Path(__file__).resolve().parents[1]  # the repository, for an editable install
 
 
-def git_commit(short: bool = True) -> str:
-    """The checkout's commit ("unknown" outside a git checkout); "+dirty" when files changed."""
+def git_commit(short: bool = True, root=None) -> str:
+    """The commit of this checkout, or of the one at ``root`` ("unknown" outside a git
+    checkout); "+dirty" when its package's files changed."""
+    root = ROOT if root is None else root
     try:
         args = ["git", "rev-parse"] + (["--short"] if short else []) + ["HEAD"]
-        commit = subprocess.check_output(args, cwd=ROOT, text=True, stderr=subprocess.DEVNULL).strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "taichi_quad"], cwd=ROOT,
+        commit = subprocess.check_output(args, cwd=root, text=True, stderr=subprocess.DEVNULL).strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "taichi_quad"], cwd=root,
                                stderr=subprocess.DEVNULL).returncode != 0
         return commit + ("+dirty" if dirty else "")
     except Exception:
