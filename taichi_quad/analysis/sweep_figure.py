@@ -20,11 +20,13 @@ def read_summary(ap, path, has, missing: str) -> dict:
 
 
 def save(fig, out, summary: dict, command: str) -> Path:
-    """The footer (the command, the sweep's commit, machine and date), then ``out`` as a PNG."""
+    """The footer (the command, the sweep's commit, machine and date; "PARTIAL" while trials are
+    unfinished), then ``out`` as a PNG."""
     import matplotlib.pyplot as plt
 
-    fig.text(0.01, 0.005, f"{command} | commit {summary['commit']} | {summary['machine']} | {summary['date'][:10]}",
-             fontsize=6, color="0.4")
+    partial = "" if summary.get("complete", True) else " | PARTIAL: some trials unfinished"
+    fig.text(0.01, 0.005, f"{command} | commit {summary['commit']} | {summary['machine']} | {summary['date'][:10]}"
+             f"{partial}", fontsize=6, color="0.4")
     fig.tight_layout(rect=(0, 0.03, 1, 0.95))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
