@@ -52,7 +52,7 @@ class LidarConstants:
 @ti.func
 def cast(L: ti.template(), terrain: ti.template(), e, x, y, th, ray_angle):
     """Distance / range along the ray at fan angle ``ray_angle`` of env e, whose body centre is
-    at (x, y) with pitch th (1 = no hit).  ``terrain``: a :class:`TerrainField`.  The ray
+    at (x, y) with pitch th (1 = no hit).  ``terrain``: a :class:`~taichi_quad.terrain_field.TerrainView`.  The ray
     march, or with ``method="exact"`` :func:`cast_exact`."""
     res = 1.0
     if ti.static(L.method == "exact"):

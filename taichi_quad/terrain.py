@@ -11,10 +11,10 @@ The solid is ``(heightfield minus gaps) union boxes``:
 The SDF is negative inside the solid.  The heightfield part is the usual first-order
 distance ``(y - h(x)) / sqrt(1 + h'(x)^2)`` (exact for straight pieces); CSG with min/max
 gives a distance bound near corners, which is all that contacts and sphere tracing need.
-The same SDF (one Taichi function, :meth:`taichi_quad.terrain_field.TerrainField.sdf`) serves
+The same SDF (one Taichi function, :meth:`taichi_quad.terrain_field.TerrainView.sdf`) serves
 contacts and LiDAR; :func:`sdf_numpy` here is its NumPy twin for tests, plots and rendering.
 This module is NumPy only: the description of terrains.  The random courses of the paper are
-in :mod:`taichi_quad.courses`, the on-device field in :mod:`taichi_quad.terrain_field`.
+in :mod:`taichi_quad.courses`, the on-device array in :mod:`taichi_quad.terrain_field`.
 
 Build a custom terrain from arrays (``Terrain(heights=..., x0=..., dx=..., boxes=...,
 gaps=...)``) or from a list of primitives (:meth:`Terrain.from_primitives`), batch several
@@ -284,7 +284,7 @@ def terrain_corners_of(batch: "TerrainBatch"):
 
 
 # ----------------------------------------------------------------------
-# NumPy SDF (reference twin of TerrainField.sdf)
+# NumPy SDF (reference twin of TerrainView.sdf)
 # ----------------------------------------------------------------------
 def _hf_height(h, x0, dx, x):
     n = h.shape[-1]
