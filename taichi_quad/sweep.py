@@ -181,16 +181,9 @@ def evaluate_levels(cfg, model, norm, episodes: int, seed_base: int, levels, env
     difficulty d of ``levels`` (``course.difficulty = d``), on the same course seeds.
     ``envs``: a dict that keeps the evaluation env (as :func:`~taichi_quad.rl.evaluate.run_terrains`
     takes it; one env serves every level)."""
-    from .courses import course_config
-    from .rl.evaluate import run_terrains
+    from .rl.evaluate import run_levels
 
-    family = cfg.env_config().course
-    out = {}
-    envs = {} if envs is None else envs  # one env for every level: one compilation (rl.evaluate._env_key)
-    for d in levels:
-        course = course_config(family, difficulty=float(d))
-        out[level_key(d)] = run_terrains(cfg, model, norm, episodes, seed_base, course=course, envs=envs)
-    return out
+    return run_levels(cfg, model, norm, episodes, seed_base, levels, cfg.env_config().course, envs=envs)
 
 
 def level_key(d: float) -> str:

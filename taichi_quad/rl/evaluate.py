@@ -240,6 +240,28 @@ def flat_rates(res: dict, keys=("success_rate", "fall_rate")) -> dict:
     return {f"{t}_{k}": res[t][k] for t in ("rough", "flat") for k in keys}
 
 
+def run_levels(cfg, model, norm, episodes: int, seed_base: int, levels, family, overrides=None, envs=None,
+               actions: str = "mean", per_episode: bool = False, progress: bool = False) -> dict:
+    """{level key: :func:`run_terrains` result} of a policy at each difficulty d of ``levels``
+    on course ``family`` (a preset's name or a CourseConfig) with ``overrides`` and
+    ``difficulty = d``, on the same course seeds; one evaluation env serves every level
+    (``envs`` keeps it, as run_terrains takes it).  ``progress``: a line per level on stderr."""
+    from ..courses import course_config
+    from ..sweep import level_key
+
+    out = {}
+    envs = {} if envs is None else envs  # one env for every level: one compilation (_env_key)
+    for d in levels:
+        course = course_config(family, **{**(overrides or {}), "difficulty": float(d)})
+        lv = out[level_key(d)] = run_terrains(cfg, model, norm, episodes, seed_base, course=course, envs=envs,
+                                              actions=actions, per_episode=per_episode)
+        if progress:
+            print(f"[evaluate] d = {d:g}: rough {100 * lv['rough']['success_rate']:.1f} % success, "
+                  f"{100 * lv['rough']['fall_rate']:.1f} % falls; flat {100 * lv['flat']['success_rate']:.1f} %",
+                  file=sys.stderr, flush=True)
+    return out
+
+
 def evaluation_course(course: str = "", course_kw: str = ""):
     """What ``--course`` and ``--course-kw`` name: "" (each policy's own course), a preset's
     name, or, with keys, that preset's :class:`~taichi_quad.courses.CourseConfig` with them
@@ -303,21 +325,12 @@ def main(argv=None, description: str = ""):
         out.update(run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course, actions=args.actions,
                                 per_episode=args.per_episode))
     else:
-        from ..courses import course_config, parse_course_kw
-        from ..sweep import level_key
+        from ..courses import parse_course_kw
 
-        family = args.course or cfg.course_name
         kw = parse_course_kw(args.course_kw) if args.course_kw.strip() else {}
-        envs = {}  # one evaluation env serves every level (one compilation)
-        out["levels"] = {}
-        for d in args.levels:
-            out["levels"][level_key(d)] = run_terrains(
-                cfg, model, norm, args.episodes, args.seed_base, course=course_config(family, **{**kw, "difficulty": d}),
-                actions=args.actions, per_episode=args.per_episode, envs=envs)
-            lv = out["levels"][level_key(d)]
-            print(f"[evaluate] d = {d:g}: rough {100 * lv['rough']['success_rate']:.1f} % success, "
-                  f"{100 * lv['rough']['fall_rate']:.1f} % falls; flat {100 * lv['flat']['success_rate']:.1f} %",
-                  file=sys.stderr, flush=True)
+        out["levels"] = run_levels(cfg, model, norm, args.episodes, args.seed_base, args.levels,
+                                   args.course or cfg.course_name, overrides=kw, actions=args.actions,
+                                   per_episode=args.per_episode, progress=True)
     shown = {k: ({kk: vv for kk, vv in v.items() if kk not in ("gait_episodes", "obstacles")} if isinstance(v, dict) else v)
              for k, v in out.items() if k != "levels"}
     if "levels" in out:  # the scalars of each level's results (the rest is in --out)
