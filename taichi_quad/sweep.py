@@ -99,12 +99,20 @@ def trial(config: dict) -> None:
     scratch = Path(tempfile.mkdtemp(prefix="taichi_quad_trial_"))
     run_dir = scratch / "run"
     argv += ["--out-dir", str(scratch), "--run-name", "run", "--progress", "false"]
-    if ck is not None:
-        with ck.as_directory() as d:
-            (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-            shutil.copy(Path(d) / "last.pt", run_dir / "checkpoints" / "last.pt")
-            if (Path(d) / "metrics.jsonl").is_file():
-                shutil.copy(Path(d) / "metrics.jsonl", run_dir / "metrics.jsonl")
+    base = None
+    if ck is None and config.get("extend"):
+        # a trial of a sweep that extends another: it trains on from that sweep's trial of the
+        # same experiment and seed (its last checkpoint and log), to this sweep's --total-steps
+        base = (config["extend"].get(f"{config['name']}:{config['seed']}") or {}).get("checkpoint")
+        if base is None:
+            raise RuntimeError(f"{config['name']} seed {config['seed']}: the sweep it extends has no such trial")
+    if ck is not None or base is not None:
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        if ck is not None:
+            with ck.as_directory() as d:
+                _copy_resume_files(Path(d), run_dir)
+        else:
+            _copy_resume_files(Path(base), run_dir)
         argv += ["--resume", str(run_dir / "checkpoints" / "last.pt")]
     try:
         _train_and_evaluate(config, argv, run_dir, trial_dir, attempts)
@@ -117,6 +125,35 @@ def trial(config: dict) -> None:
         except Exception as exc:  # noqa: BLE001
             print(f"[trial] taichi_quad.runtime.shutdown failed ({exc!r}); kernels not cached", flush=True)
     shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _copy_resume_files(src: Path, run_dir: Path) -> None:
+    """A trial checkpoint's ``last.pt`` (and the log up to it) into a run folder to resume."""
+    shutil.copy(src / "last.pt", run_dir / "checkpoints" / "last.pt")
+    if (src / "metrics.jsonl").is_file():
+        shutil.copy(src / "metrics.jsonl", run_dir / "metrics.jsonl")
+
+
+def extendable_trials(path) -> dict:
+    """{"experiment:seed": {folder, checkpoint}} of the finished trials of the sweep folder
+    ``path`` whose last checkpoint (``checkpoint_*/last.pt``, kept by Ray beside the trial's
+    record) is on this machine: what ``--extend`` trains on from.  Raises if the folder has no
+    finished trial, or if a finished one's checkpoint is missing (a sweep trained elsewhere:
+    its checkpoints stay on the machine that trained it)."""
+    path = Path(path)
+    done = finished_trials(path) if path.is_dir() else {}
+    if not done:
+        raise ValueError(f"--extend: {path} holds no finished trial to train on from")
+    out, missing = {}, []
+    for key, rec in done.items():
+        cks = sorted((path / rec["folder"]).glob("checkpoint_*/last.pt"))
+        if cks:
+            out[key] = dict(sweep=path.name, folder=rec["folder"], checkpoint=str(cks[-1].parent.resolve()))
+        else:
+            missing.append(rec["folder"])
+    if missing:
+        raise ValueError(f"--extend: no checkpoint_*/last.pt on this machine for {', '.join(missing)} in {path}")
+    return out
 
 
 def _train_and_evaluate(config, argv, run_dir, trial_dir, attempts):
@@ -198,10 +235,14 @@ def write_trial_record(trial_dir, config, metrics, error, machine=None) -> None:
     from .provenance import machine as this_machine
 
     rec_path = Path(trial_dir) / TRIAL_RECORD
+    base = ((config or {}).get("extend") or {}).get(f"{(config or {}).get('name')}:{(config or {}).get('seed')}")
+    base = None if base is None else f"{base['sweep']}/{base['folder']}"
     if machine is None and rec_path.is_file():
         machine = json.loads(rec_path.read_text()).get("machine")
     config = None if not config else {k: config[k] for k in ("name", "seed", "total_steps", "extra", "eval_episodes",
                                                              "eval_seed_base", "eval_levels") if k in config}
+    if config is not None and base:
+        config["extends"] = base  # the trial this one trained on from: "<sweep>/<trial folder>"
     rec = dict(config=config, metrics=_kept_result(metrics), error=None if error is None else str(error),
                machine=machine or this_machine())
     rec_path.write_text(json.dumps(rec, indent=1) + "\n")
@@ -340,10 +381,13 @@ def _line_callback():
 
 def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, total_steps=None, extra=(),
               eval_episodes: int = 500, eval_seed_base=None, address=None, fail=None, max_failures: int = 1,
-              verbose: int = 1, eval_levels=()) -> dict:
+              verbose: int = 1, eval_levels=(), extend=None) -> dict:
     """Run (or resume) the sweep ``names`` x ``seeds``; returns the summary (also written to
     ``<storage>/<sweep_name>/summary.{json,md}``).  ``fail``: {experiment name: iteration} makes
-    those trials raise (to exercise retries)."""
+    those trials raise (to exercise retries).  ``extend``: the name of another sweep under
+    ``storage`` whose trials of the same experiments and seeds this one trains on from, to
+    ``total_steps`` (each trial resumes that trial's last checkpoint: its weights, optimiser,
+    selection record and log)."""
     import ray
     from ray import tune
 
@@ -360,6 +404,16 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
         ray.init(address=address or os.environ.get("RAY_ADDRESS"), log_to_driver=verbose > 1,
                  include_dashboard=False, runtime_env=_runtime_env())
     fail = dict(fail or {})
+    ext = {}
+    if extend:
+        if total_steps is None:
+            raise ValueError("--extend needs --total-steps: how far to train the extended trials")
+        if extend == sweep_name:
+            raise ValueError("--extend: name another sweep than this one")
+        ext = extendable_trials(storage / extend)
+        absent = [f"{n}:{s}" for n in names for s in seeds if f"{n}:{int(s)}" not in ext]
+        if absent:
+            raise ValueError(f"--extend: sweep {extend!r} has no finished trial for {', '.join(absent)}")
     restorable = tune.Tuner.can_restore(str(path))
     # without Ray's state, the trials an earlier run finished (the records git holds) are not rerun
     prior = {} if restorable or not path.is_dir() else finished_trials(path)
@@ -369,7 +423,7 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
     space = dict(name=tune.grid_search(list(names)), seed=tune.grid_search([int(s) for s in seeds]),
                  cpus=int(cpus_per_trial), total_steps=total_steps, extra=list(extra), eval_episodes=int(eval_episodes),
                  eval_seed_base=int(EVAL_SEED_BASE if eval_seed_base is None else eval_seed_base),
-                 fail_map=fail, prior=prior, eval_levels=[float(d) for d in eval_levels])
+                 fail_map=fail, prior=prior, eval_levels=[float(d) for d in eval_levels], extend=ext)
     trainable = tune.with_resources(trial, {"cpu": int(cpus_per_trial)})
     if restorable:
         print(f"[sweep] resuming {path} (finished trials are kept; failed ones are not rerun)", flush=True)
@@ -711,6 +765,9 @@ def main(argv=None):
     ap.add_argument("--ppo", default="", help="more rl/ppo.py flags for every trial, e.g. '--envs 64'")
     ap.add_argument("--course", default="", help="train and evaluate every trial on this course preset "
                                                  "(default, challenging) instead of its experiment's own")
+    ap.add_argument("--extend", default=None, metavar="SWEEP",
+                    help="train on from the finished trials of sweep SWEEP (same storage, experiments and seeds; "
+                         "their checkpoints on this machine) to --total-steps, then evaluate as usual")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--summarise", action="store_true",
                     help="train nothing: write the summary of sweep --name as it stands (e.g. while it runs, or after "
@@ -748,7 +805,8 @@ def main(argv=None):
         if bad:
             raise ValueError(f"--eval-levels: difficulties must be finite and >= 0, got {bad}")
         s = run_sweep(names, args.seeds, args.name, args.storage, args.cpus_per_trial, args.total_steps,
-                      extra, args.eval_episodes, address=args.address, eval_levels=args.eval_levels)
+                      extra, args.eval_episodes, address=args.address, eval_levels=args.eval_levels,
+                      extend=args.extend)
     except ValueError as exc:
         ap.error(str(exc))
     print(markdown(s))

@@ -85,6 +85,18 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     originals = [d for d in path.glob("trial_*name=exp5_drs*") if not (d / "prior.txt").is_file()]
     assert len(originals) == 1 and len((originals[0] / "attempts.txt").read_text().splitlines()) == 1
     assert read_sweep("tiny", tmp_path, write=False, source="trials")["rows"]["exp5_drs"]["trials"] == good["trials"]
+    # a longer sweep that trains on from this one's finished trial (its last checkpoint): only
+    # iterations 4 and 5 are new, and the log runs on from the first three
+    kw6 = dict(kw, names=["exp5_drs"], sweep_name="tiny_long", total_steps=5 * 64, fail=None, extend="tiny")
+    with pytest.raises(ValueError, match="no finished trial for exp4_static_vx4:0"):
+        run_sweep(**dict(kw6, names=["exp5_drs", "exp4_static_vx4"]))
+    with pytest.raises(ValueError, match="needs --total-steps"):
+        run_sweep(**dict(kw6, total_steps=None))
+    s6 = run_sweep(**kw6)
+    assert s6["rows"]["exp5_drs"]["seeds"] == [0] and s6["rows"]["exp5_drs"]["global_step"]["mean"] == 5 * 64
+    (longer,) = (tmp_path / "tiny_long").glob("trial_*name=exp5_drs*")
+    assert [json.loads(line)["iteration"] for line in (longer / "metrics.jsonl").read_text().splitlines()] == [1, 2, 3, 4, 5]
+    assert json.loads((longer / "trial.json").read_text())["config"]["extends"] == f"tiny/{originals[0].name}"
 
 
 def test_summary_of_a_sweep_in_progress():
