@@ -65,6 +65,11 @@ EXPERIMENTS = {
     "vision_privileged": ("progress reward, privileged heights, vision course",
                           "--preset parallel --reward baseline --course vision --env-kw privileged=true "
                           "--total-steps 8000000", None, None),
+    # the privileged heights where the LiDAR's rays meet level ground (0-19.6 m, dense near the
+    # body) instead of every metre from 1 to 20 m: placement apart from exactness
+    "vision_privileged_lidar": ("progress reward, privileged heights at the LiDAR's footprint, vision course",
+                                "--preset parallel --reward baseline --course vision "
+                                "--env-kw privileged=true,privileged_points=lidar --total-steps 8000000", None, None),
     "vision_noisy": ("progress reward, LiDAR with 1 % noise and 5 % dropout, vision course",
                      "--preset parallel --reward baseline --course vision --env-kw lidar_noise=0.01,lidar_dropout=0.05 "
                      "--total-steps 8000000", None, None),

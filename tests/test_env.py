@@ -498,6 +498,33 @@ def test_privileged_observation_is_the_terrain_height_ahead():
     assert not np.allclose(got, env.state()["lidar"][0])  # not the LiDAR's reading
 
 
+def test_privileged_points_at_the_lidar_footprint():
+    from taichi_quad.envs.layout import privileged_footprint
+
+    with pytest.raises(ValueError, match="privileged_points"):
+        tq.envs.EnvConfig(privileged=True, privileged_points="everywhere")
+    with pytest.raises(ValueError, match="above the ground"):
+        privileged_footprint(tq.LidarConfig(), 0.0)
+    # on the flat start pad, level and still, the heights at the footprint are the LiDAR's own
+    # distances times the sines of the rays' angles: each point is where a ray lands
+    cfg = tq.envs.EnvConfig(privileged=True, privileged_points="lidar")
+    env = tq.QuadVecEnv(num_envs=1, config=cfg, autoreset=False)
+    env.reset(seed=0)
+    lc = cfg.lidar
+    t = tq.Terrain.from_primitives([tq.Flat(0.0)])
+    env.set_course(t, [0])
+    ahead = env.privileged_ahead
+    assert ahead[0] == pytest.approx(0.0, abs=1e-9) and np.all(np.diff(ahead) > 0) and ahead[-1] < lc.max_range
+    h = env.stance[1] + lc.origin[1]
+    down = -np.deg2rad(np.linspace(lc.angle_min, lc.angle_max, lc.n_rays))
+    hits = lc.max_range * np.sin(down) >= h
+    assert ahead[hits] == pytest.approx(h / np.tan(down[hits]))
+    assert 10 <= hits.sum() < lc.n_rays  # the shallowest rays of the fan reach no ground
+    scan = env.privileged_scan()[0]
+    assert scan == pytest.approx(np.full(lc.n_rays, h / lc.max_range), abs=1e-5)  # level ground everywhere
+    assert np.sum(ahead < 6.0) == 12  # as dense near the body as the LiDAR; "uniform" has 6 there
+
+
 def test_noisy_lidar_adds_noise_and_dropout_and_refuses_bad_values():
     for bad in (dict(lidar_noise=-0.1), dict(lidar_dropout=1.0), dict(lidar_noise=float("nan")),
                 dict(lidar_noise=0.01, blind=True), dict(lidar_dropout=0.1, privileged=True)):

@@ -60,3 +60,16 @@ def targets_to_action(targets, lower, upper) -> np.ndarray:
 # m ahead of the body's front face (the LiDAR's origin): where a privileged observation
 # (EnvConfig.privileged) samples the terrain's height, one point per LiDAR slot
 PRIVILEGED_AHEAD = np.linspace(1.0, 20.0, 20)
+
+
+def privileged_footprint(lidar, height: float) -> np.ndarray:
+    """(n_rays,) m ahead of the LiDAR's origin where its rays, level body, meet flat ground
+    ``height`` below the origin; a ray that reaches no ground within its range gives the
+    horizontal distance of its end.  The points of ``EnvConfig(privileged_points="lidar")``."""
+    if not (np.isfinite(height) and height > 0):
+        raise ValueError(f"height: the LiDAR's origin must be above the ground, got {height!r}")
+    down = -np.deg2rad(np.linspace(lidar.angle_min, lidar.angle_max, lidar.n_rays))  # > 0: below level
+    reach = lidar.max_range * np.sin(down)
+    with np.errstate(divide="ignore"):
+        hit = height / np.tan(down)
+    return np.where((down > 0) & (reach >= height), hit, lidar.max_range * np.cos(down))

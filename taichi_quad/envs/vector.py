@@ -52,7 +52,8 @@ from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, N_Q
 from ..courses import CoursePool
 from ..terrain import Terrain, TerrainBatch, surface_heights
 from .config import EnvConfig, with_overrides
-from .layout import OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, action_to_targets, obs_index, targets_to_action
+from .layout import (OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, action_to_targets, obs_index, privileged_footprint,
+                     targets_to_action)
 from .render import Renderer
 from .rewards import reward_terms, total
 
@@ -158,6 +159,9 @@ class QuadVecEnv(VectorEnv):
         self.joint_lo = np.array(cfg.model.joint_lower)
         self.joint_hi = np.array(cfg.model.joint_upper)
         self.stance = self.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.01, x=cfg.start_x)
+        # where a privileged observation samples the terrain, m ahead of the front face
+        self.privileged_ahead = (PRIVILEGED_AHEAD if cfg.privileged_points == "uniform" else
+                                 privileged_footprint(cfg.lidar, float(self.stance[1]) + cfg.lidar.origin[1]))
         self.blowup_count = 0
         self._renderer = Renderer(*render_size) if render_mode is not None else None
         self._render_size = tuple(render_size)
@@ -357,12 +361,13 @@ class QuadVecEnv(VectorEnv):
 
     def privileged_scan(self, rows=slice(None)) -> np.ndarray:
         """(m, 20) in [0, 1]: the height of the terrain's surface below the LiDAR's origin height
-        at the points ``PRIVILEGED_AHEAD`` ahead of the body's front face, level in the world
-        frame, divided by the LiDAR's range (what ``EnvConfig.privileged`` observes)."""
+        at the points ``privileged_ahead`` ahead of the body's front face (``EnvConfig.
+        privileged_points``), level in the world frame, divided by the LiDAR's range (what
+        ``EnvConfig.privileged`` observes)."""
         ids = np.arange(self.num_envs)[rows]
         q = self._q[ids]
         lc = self.config.lidar
-        x = q[:, :1] + lc.origin[0] + PRIVILEGED_AHEAD[None, :]
+        x = q[:, :1] + lc.origin[0] + self.privileged_ahead[None, :]
         y = surface_heights(self._terrain, x, ids)
         return np.clip((q[:, 1:2] - y) / lc.max_range, 0.0, 1.0).astype(np.float32)
 
