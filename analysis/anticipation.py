@@ -12,6 +12,9 @@ Writes the numbers, with the gait statistics (stride-period CV, duty factors, ti
 """
 import argparse
 import json
+import sys
+import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +49,11 @@ def main(argv=None):
     for p, lab in zip(args.policies, labels):
         print(f"{lab}: {args.episodes} episodes on {args.course} ...", flush=True)
         batches.append(an.collect(p, args.episodes, args.seed, not args.flat, args.course, label=lab))
-    out = draw(batches, Path(args.out), args.course)
+    from taichi_quad.provenance import git_commit, machine
+
+    command = "python analysis/anticipation.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    out = draw(batches, Path(args.out), args.course,
+               footer=f"{command} | commit {git_commit()} | {machine()} | {time.strftime('%Y-%m-%d')}")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=1))
     for lab, o in out["policies"].items():
@@ -56,7 +63,20 @@ def main(argv=None):
     print(f"wrote {args.out} and {args.json}")
 
 
-def draw(batches, path: Path, course: str) -> dict:
+def span(edges, sizes, max_bins: int = 10) -> np.ndarray:
+    """The bin edges of ``edges`` from the last one at or below min(sizes) to the first at or
+    above max(sizes), every k-th so that at most ``max_bins`` bins remain."""
+    e = np.asarray(edges, float)
+    if not len(sizes):
+        return e[:2]
+    lo = max(0, int(np.searchsorted(e, min(sizes), side="right")) - 1)
+    hi = min(len(e) - 1, int(np.searchsorted(e, max(sizes), side="left")))
+    e = e[lo:max(hi, lo + 1) + 1]
+    k = int(np.ceil((len(e) - 1) / max_bins))
+    return e[::k] if (len(e) - 1) % k == 0 else np.append(e[::k], e[::k][-1] + k * (e[1] - e[0]))
+
+
+def draw(batches, path: Path, course: str, footer: str = "") -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,11 +84,12 @@ def draw(batches, path: Path, course: str) -> dict:
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     res = dict(course=course, policies={})
-    gap_edges = np.arange(3.0, 7.01, 0.5)
-    stump_edges = np.arange(1.5, 3.01, 0.25)
-    for j, b in enumerate(batches):
+    records = [an.obstacle_records(b) for b in batches]
+    # bins of an.GAP_EDGES / STUMP_EDGES, spanning the obstacles met (any course preset)
+    gap_edges, stump_edges = (span(edges, [r["size"] for recs in records for r in recs if r["kind"] == kind])
+                              for kind, edges in (("gap", an.GAP_EDGES), ("stump", an.STUMP_EDGES)))
+    for j, (b, recs) in enumerate(zip(batches, records)):
         col = COLORS[j % len(COLORS)]
-        recs = an.obstacle_records(b)
         ff = an.footfalls(b)
         info = dict(episodes=len(b.terrains), success_rate=float(b.success.mean()), fall_rate=float(b.fell.mean()),
                     gait=an.gait_summary(b))
@@ -114,9 +135,11 @@ def draw(batches, path: Path, course: str) -> dict:
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"Anticipation on the {course} course ({len(batches[0].terrains)} validation courses per policy; "
-                 f"python analysis/anticipation.py)")
-    fig.tight_layout()
+    fig.suptitle(f"Anticipation on the {course} course ({len(batches[0].terrains)} validation courses per policy)")
+    fig.tight_layout(rect=(0, 0.035, 1, 1))
+    if footer:
+        fig.text(0.01, 0.004, "\n".join(textwrap.wrap(footer, 190)), fontsize=7, color="0.35")
+    res["footer"] = footer
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
