@@ -12,6 +12,8 @@ stage (forward)     computes                                adjoint
 ``_k_pd``           PD torques at each PD tick              Taichi autodiff
 ``_k_geom``         SDF distance, normal, contact flags     none (see below)
 ``_k_contact_*``    contact forces, friction anchors        Taichi autodiff
+``_k_seg_geom``     the corner each leg segment touches     none
+(segments)          segment contact forces, anchors         Taichi autodiff
 ``_k_forces``       generalised forces Q                    Taichi autodiff
 ``_k_free``         qd + dt M^-1 Q, momentum                by hand: another solve with M
 ``_k_limits``       joint speed / position limit impulses   by hand (``_b_limits``)
@@ -86,9 +88,10 @@ class DiffSimulator:
     Use :meth:`forward` then :meth:`backward` (NumPy), or :meth:`rollout` (PyTorch autograd).
     ``ti.init`` must have been called; use ``fp64=True`` for gradient checks.
 
-    Contacts are the point contacts only: the forward simulator's leg-segment contacts against
-    terrain corners and its body-outline test (``ModelConfig.segment_contacts``,
-    ``body_outline``) are not differentiated (docs/differentiable.md).
+    Contacts are the forward simulator's: point contacts and the legs' segment contacts
+    against terrain corners (``ModelConfig.segment_contacts``); the trajectory equals
+    ``Simulator.step``'s to the bit.  The body-outline test only flags a body contact (no
+    force) and is not part of this path (docs/differentiable.md).
     """
 
     def __init__(self, n_envs: int, n_substeps: int, config: Optional[ModelConfig] = None,
@@ -145,6 +148,18 @@ class DiffSimulator:
         self.sd = ti.field(float, shape=(T, N, ncp))  # contact geometry: distance, normal, point
         self.sn = ti.Vector.field(2, float, shape=(T, N, ncp))
         self.sp = ti.Vector.field(2, float, shape=(T, N, ncp))
+        # the legs' segment contacts (ModelConfig.segment_contacts), one slot per link, 2 k + link:
+        # in contact during substep s - 1, its corner's index and the side it touched (the
+        # schedule, not differentiated), the corner's position; the friction anchor (the
+        # leg's material coordinate) and per slot the force and its torques, as fgen
+        ns = 2 * N_LEGS
+        self.seg_on = ti.field(ti.i32, shape=(T + 1, N, ns))
+        self.seg_ci = ti.field(ti.i32, shape=(T + 1, N, ns))
+        self.seg_side = ti.field(float, shape=(T + 1, N, ns))
+        self.seg_slip = ti.field(ti.i32, shape=(T + 1, N, ns))
+        self.seg_w = ti.Vector.field(2, float, shape=(T, N, ns))
+        self.seg_anchor = grad_field((T + 1, N, ns))
+        self.fseg = grad_field((T, N, ns), 5)
         # inputs and parameters
         self.target = grad_field((self.n_ticks, N, N_JOINTS))
         self.mass = grad_field(N)
@@ -169,8 +184,8 @@ class DiffSimulator:
         self.body_force = ti.Vector.field(3, float, shape=N)
         self.gcol = ti.field(float, shape=(N, N_JOINTS, N_Q))  # scratch: dL/dx_j
         self.mw = grad_field(N)
-        self._grad_fields = (self.q, self.qd, self.anchor, self.fgen, self.tau, self.Qg, self.vfree, self.pb, self.vlim,
-                             self.target, self.mass, self.friction, self.kp, self.kd)
+        self._grad_fields = (self.q, self.qd, self.anchor, self.fgen, self.seg_anchor, self.fseg, self.tau, self.Qg,
+                             self.vfree, self.pb, self.vlim, self.target, self.mass, self.friction, self.kp, self.kd)
         self.reset_params()
         self._token = None
 
@@ -236,6 +251,9 @@ class DiffSimulator:
             self._k_geom(s, terrain)
             self._k_contact_legs(s)
             self._k_contact_body(s)
+            if self.consts.segment_contacts:
+                self._k_seg_geom(s, terrain)
+                self._k_contact_segments(s)
             self._k_forces(s, tick)
             self._k_free(s)
             self._k_limits(s)
@@ -249,7 +267,9 @@ class DiffSimulator:
                                      "lower the gains or the step, or check the inputs")
         self._forward_done = True
         return dict(q=q, qd=qd, contacts=self.was.to_numpy()[1:].astype(bool),
-                    sliding=self.slip.to_numpy()[1:].astype(bool))
+                    sliding=self.slip.to_numpy()[1:].astype(bool),
+                    segment_contacts=self.seg_on.to_numpy()[1:].astype(bool),
+                    segment_sliding=self.seg_slip.to_numpy()[1:].astype(bool))
 
     def backward(self, dq=None, dqd=None) -> dict:
         """Gradients of the loss L whose partial derivatives with respect to the stored
@@ -280,6 +300,8 @@ class DiffSimulator:
             self.mw.grad.fill(1.0)
             self._k_mass_matrix.grad(s)  # dL/dM -> dL/dq[s], dL/dmass
             self._k_forces.grad(s, tick)
+            if self.consts.segment_contacts:
+                self._k_contact_segments.grad(s)
             self._k_contact_body.grad(s)
             self._k_contact_legs.grad(s)
             if s % self.substeps == 0:
@@ -337,6 +359,12 @@ class DiffSimulator:
                 self.was[0, e, c] = 0
                 self.slip[0, e, c] = 0
                 self.anchor[0, e, c] = ti.Vector([0.0, 0.0])
+            for c in range(2 * N_LEGS):
+                self.seg_on[0, e, c] = 0
+                self.seg_slip[0, e, c] = 0
+                self.seg_ci[0, e, c] = -1
+                self.seg_side[0, e, c] = 1.0
+                self.seg_anchor[0, e, c] = 0.0
         for t, e, j in ti.ndrange(self.n_ticks, self.n_envs, N_JOINTS):
             self.target[t, e, j] = tg[t, e, j]
 
@@ -447,6 +475,92 @@ class DiffSimulator:
             z = ti.Vector([0.0, 0.0])
             self._contact_at(s, e, N_LEGS * self.n_lp + b, r0, z, z, p, v, self.consts.body_friction)
 
+    @ti.func
+    def _segment_at(self, s, e, slot):
+        """Segment slot ``slot`` (2 k + link, run-time) at substep s: its start a, unit u and
+        length, and the leg's frame (rh, u1, u2), as :meth:`StepKernels._segment_contact`."""
+        P = self.consts
+        k = slot // 2
+        lower = slot % 2 == 1
+        q, _qd = self._state(s, e)
+        th = q[2]
+        h = self.hip_xy[k]
+        rh, u1, u2 = dyn.leg_kinematics(ti.cos(th), ti.sin(th), th, h[0], h[1], self.q[s, e, 3 + 2 * k],
+                                        self.q[s, e, 4 + 2 * k])
+        X = ti.Vector([q[0], q[1]])
+        a = X + rh + ti.select(lower, P.upper_length, 0.0) * u1
+        u = ti.Vector([ti.select(lower, u2[0], u1[0]), ti.select(lower, u2[1], u1[1])])
+        return a, u, ti.select(lower, P.lower_length, P.upper_length), rh, u1, u2
+
+    @ti.kernel
+    def _k_seg_geom(self, s: ti.i32, ta: ti.types.ndarray()):
+        """Which segment slots touch which terrain corner in substep s (not differentiated):
+        the forward simulator's rule (a new contact takes the nearest corner within the
+        capsule's radius and keeps it until it lets go), written to seg_on / seg_ci /
+        seg_side[s + 1] and the corner to seg_w[s]."""
+        P = self.consts
+        T = ti.static([self.sim.terrain.spec.view(ta)])[0]
+        ti.loop_config(serialize=self.serial)
+        for e, slot in ti.ndrange(self.n_envs, 2 * N_LEGS):
+            a, u, L, _rh, _u1, _u2 = self._segment_at(s, e, slot)
+            on = 0
+            ci = -1
+            side = 1.0
+            # a corner far off the capsule where none touches: its geometry stays finite
+            w = a + ti.Vector([0.0, 1.0 + L])
+            low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
+            if low < T.height_bound(e, self.q[s, e, 0]):
+                if self.seg_on[s, e, slot]:
+                    ci = self.seg_ci[s, e, slot]
+                    side = self.seg_side[s, e, slot]
+                else:
+                    best = P.segment_radius
+                    mid_x = a[0] + 0.5 * L * u[0]
+                    half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
+                    for c in range(T.n_corners[e]):
+                        wc = T.corners[e, c]
+                        if ti.abs(wc[0] - mid_x) <= half_x:
+                            _s, off, cr = dyn.segment_corner(a, u, L, wc)
+                            dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
+                            if dist < best:
+                                best = dist
+                                ci = c
+                                side = ti.select(cr >= 0.0, 1.0, -1.0)
+                if ci >= 0:
+                    wc = T.corners[e, ci]
+                    s_c, off, cr = dyn.segment_corner(a, u, L, wc)
+                    d, _n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
+                    if d < 0.0:
+                        on = 1
+                        w = wc
+            self.seg_on[s + 1, e, slot] = on
+            self.seg_ci[s + 1, e, slot] = ti.select(on != 0, ci, -1)
+            self.seg_side[s + 1, e, slot] = side
+            self.seg_w[s, e, slot] = w
+
+    @ti.kernel
+    def _k_contact_segments(self, s: ti.i32):
+        """Segment contact forces and anchors of substep s (the legs' friction parameter), one
+        thread per (env, slot): the corner from seg_w[s], the law of the forward simulator."""
+        P = self.consts
+        ti.loop_config(serialize=self.serial_ad)
+        for e, slot in ti.ndrange(self.n_envs, 2 * N_LEGS):
+            k = slot // 2
+            q, qd = self._state(s, e)
+            a, u, L, rh, u1, u2 = self._segment_at(s, e, slot)
+            s_c, off, cr = dyn.segment_corner(a, u, L, self.seg_w[s, e, slot])
+            d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, self.seg_side[s + 1, e, slot], L)
+            lp = ti.Vector([ti.cast(slot % 2, float), s_c])
+            r0, r1, r2, _p, v = dyn.leg_point_state(P, rh, u1, u2, lp, q, qd, self.qd[s, e, 3 + 2 * k],
+                                                    self.qd[s, e, 4 + 2 * k])
+            s_anchor = ti.select(self.seg_on[s, e, slot] != 0, self.seg_anchor[s, e, slot], s_c)
+            F, sa, sliding = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, self.friction[e])
+            on = self.seg_on[s + 1, e, slot] != 0
+            self.seg_slip[s + 1, e, slot] = ti.select(on, sliding, 0)
+            Fo = ti.Vector([ti.select(on, F[0], 0.0), ti.select(on, F[1], 0.0)])
+            self.fseg[s, e, slot] = ti.Vector([Fo[0], Fo[1], cross(r0, Fo), cross(r1, Fo), cross(r2, Fo)])
+            self.seg_anchor[s + 1, e, slot] = ti.select(on, sa, 0.0)
+
     @ti.kernel
     def _k_forces(self, s: ti.i32, tick: ti.i32):
         """Generalised forces of substep s: Qg[s] = (Qb (3), Qj (8), Fext (2), Text), the terms
@@ -474,6 +588,12 @@ class DiffSimulator:
                     b0, b1, b2, f0, f1, Text = _add_point_terms(b0, b1, b2, f0, f1, Text, g)
                     Qa = Qa + g[3]
                     Qk = Qk + g[4]
+                if ti.static(self.consts.segment_contacts):
+                    for link in ti.static(range(2)):
+                        g = self.fseg[s, e, 2 * k + link]
+                        b0, b1, b2, f0, f1, Text = _add_point_terms(b0, b1, b2, f0, f1, Text, g)
+                        Qa = Qa + g[3]
+                        Qk = Qk + g[4]
                 Qj[2 * k] = Qa
                 Qj[2 * k + 1] = Qk
             for j in ti.static(range(self.n_bp)):

@@ -328,15 +328,15 @@ def segment_contact_geometry(P: ti.template(), u, s, off, cr, side, length):
     radius ``segment_radius`` touching a corner: on the segment's interior the distance is
     measured on the side the corner touched first (``side`` = +-1), so a corner pushed
     across the axis gives a deeper penetration, never a release; beyond an end, radially."""
-    d = 0.0
-    n = ti.Vector([0.0, 1.0])
-    if s > 0.0 and s < length:
-        d = side * cr - P.segment_radius
-        n = -side * perp(u)
-    else:
-        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
-        d = dist - P.segment_radius
-        n = -off / ti.max(dist, 1e-9)
+    # branch-free (both sides, then a select): Taichi's reverse mode of a branch that
+    # assigns a local gave wrong gradients; the radial distance's square root is guarded so
+    # that the side not taken stays finite (exact wherever the radial side is taken)
+    interior = (s > 0.0) & (s < length)
+    dist = ti.sqrt(ti.max(off[0] * off[0] + off[1] * off[1], 1e-18))
+    pu = perp(u)
+    d = ti.select(interior, side * cr - P.segment_radius, dist - P.segment_radius)
+    w = ti.max(dist, 1e-9)
+    n = ti.Vector([ti.select(interior, -side * pu[0], -off[0] / w), ti.select(interior, -side * pu[1], -off[1] / w)])
     return d, n
 
 
@@ -344,14 +344,15 @@ def segment_contact_geometry(P: ti.template(), u, s, off, cr, side, length):
 def segment_contact_law(P: ti.template(), u, v, d, n, s, s_anchor, mu):
     """The penalty law of a segment contact: the normal spring-damper and a tangential stick
     spring along the leg from the material coordinate ``s_anchor`` that touched first to the
-    one touching now (``s``), capped by Coulomb.  Returns (force on the leg, new anchor)."""
+    one touching now (``s``), capped by Coulomb.  Returns (force on the leg, new anchor,
+    sliding: 1 where Coulomb's cap holds the friction)."""
     vn = v[0] * n[0] + v[1] * n[1]
     fn = ti.max(-P.contact_stiffness * d - P.contact_damping * vn, 0.0)
     ft0 = -P.friction_stiffness * (s_anchor - s) - P.friction_damping * (v[0] * u[0] + v[1] * u[1])
     fmax = mu * fn
     ft = ti.min(ti.max(ft0, -fmax), fmax)
     sa = ti.select(ft != ft0, s - ft / P.friction_stiffness, s_anchor)
-    return fn * n + ft * u, sa
+    return fn * n + ft * u, sa, ti.select(ft != ft0, 1, 0)
 
 
 @ti.func

@@ -430,7 +430,7 @@ class StepKernels:
                     lp = ti.Vector([ti.cast(link, float), s_c])
                     r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
                     s_anchor = ti.select(S.seg_in[e, slot] != 0, S.seg_anchor[e, slot], s_c)
-                    F, sa = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
+                    F, sa, _sliding = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
                     touching = 1
                     S.seg_in[e, slot] = 1
                     S.seg_corner[e, slot] = ci

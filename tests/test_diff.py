@@ -113,8 +113,8 @@ def test_forward_equals_simulator(setup):
     S["ds"].set_params(friction=FRICTION)
     o = S["ds"].forward(S["q0"], S["qd0"], S["targets"])
     for e in (0, 1, 3):
-        np.testing.assert_allclose(o["q"][-1, e], q[e], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(o["qd"][-1, e], qd[e], rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(o["q"][-1, e], q[e])
+        np.testing.assert_array_equal(o["qd"][-1, e], qd[e])
 
 
 @pytest.mark.parametrize("name", ["q0", "qd0", "targets"])
@@ -262,3 +262,132 @@ def test_every_env_gets_its_gradient_at_other_env_counts(f64, n_envs):
         dm[e] = 1.0
         fd = (loss(mass=m0 + EPS * dm) - loss(mass=m0 - EPS * dm))[e] / (2 * EPS)
         assert abs(g["mass"][e] - fd) <= TOL * max(abs(fd), 1e-6), f"n_envs {n_envs}, env {e}, mass: {g['mass'][e]} vs {fd}"
+
+
+# ----------------------------------------------------------------------------- segment contacts
+PRESETS = ("default", "challenging", "vision")
+CT = 20  # substeps per window of the course rollouts
+
+
+@pytest.fixture(scope="module")
+def courses(f64):
+    """Four robots driven at random targets onto the first obstacle of a course of each
+    preset (two at its first stump, two at its first gap), in windows of CT substeps: for
+    each window the start state, the targets and the forward simulator's end state (reset
+    at each window's start, as a DiffSimulator forward starts: no contact carried over)."""
+    from taichi_quad.courses import course_config
+
+    cfg = tq.ModelConfig()
+    rng = np.random.default_rng(1)
+    runs = {}
+    n_samples = 0
+    for preset in PRESETS:
+        sim = tq.Simulator(4, cfg)
+        c = sim.random_courses(rng, course_config(preset))
+        sim.set_terrain(c)
+        n_samples = max(n_samples, max(len(c[e].heights) for e in range(4)))
+        m = sim.model
+        q = np.array([m.stance_q(*DEFAULT_STANCE, height_above=0.5,
+                                 x=(c[e].boxes[0, 0] if e < 2 else c[e].gaps[0, 0]) - 4.0 + 2.5 * (e % 2))
+                      for e in range(4)])
+        qd = rng.normal(size=q.shape) * 0.3
+        qd[:, 0] += 3.0
+        windows = []
+        for _w in range(30):
+            tg = q[None, :, 3:] + rng.normal(size=(CT // cfg.substeps, 4, 8)) * 0.3
+            sim.reset_envs(None, q, qd)
+            seg, ticks = [], []
+            for tick in range(len(tg)):
+                ticks.append(sim.get_state())
+                sim.step(tg[tick], n_ticks=1)
+                seg.append(np.abs(sim.segment_forces).sum(-1) > 0)
+            q1, qd1 = sim.get_state()
+            windows.append(dict(q0=q, qd0=qd, targets=tg, q1=q1, qd1=qd1, seg=np.array(seg), ticks=ticks))
+            q, qd = q1, qd1
+        runs[preset] = dict(terrain=c, windows=windows)
+    ds = tq.DiffSimulator(4, CT, config=cfg, terrain=runs[PRESETS[0]]["terrain"], terrain_samples=n_samples)
+    return dict(ds=ds, runs=runs, cfg=cfg)
+
+
+def test_forward_equals_simulator_to_the_bit_on_every_course_preset(courses):
+    """The differentiable path runs the forward simulator's physics, the legs' segment
+    contacts against box and gap corners included: the same trajectory to the last bit, on
+    courses of every preset, where those contacts act (checked: without them in the
+    differentiable path the two parted by 0.27 m within a second)."""
+    ds = courses["ds"]
+    for preset, run in courses["runs"].items():
+        ds.set_terrain(run["terrain"])
+        n_seg = n_seg_sim = 0
+        for w in run["windows"]:
+            o = ds.forward(w["q0"], w["qd0"], w["targets"])
+            np.testing.assert_array_equal(o["q"][-1], w["q1"], err_msg=preset)
+            np.testing.assert_array_equal(o["qd"][-1], w["qd1"], err_msg=preset)
+            n_seg += o["segment_contacts"].sum()
+            n_seg_sim += w["seg"].sum()
+        assert n_seg > 20 and n_seg_sim > 0, f"{preset}: the legs' segments should touch corners ({n_seg} substeps)"
+
+
+def test_gradients_through_a_segment_contact_match_finite_differences(courses):
+    """Rollouts where a leg's segment rests on a corner throughout, with no point contact
+    (whose linearised SDF near a corner is not exact, module docstring) and no stencil that
+    changes which contacts touch or slide: AD through the segment contact equals central
+    finite differences for q0, qd0, the targets and the legs' friction.  One env: with the
+    contact geometry's branch written as an ``if``, Taichi 1.7's reverse mode was 4-17 % off
+    here at one env and right at four."""
+    from taichi_quad.courses import course_config
+
+    cfg = courses["cfg"]
+    n = CT // cfg.substeps
+    ds = tq.DiffSimulator(1, CT, config=cfg, terrain_samples=courses["ds"].sim.terrain.n_samples)
+    rng = np.random.default_rng(7)
+    eps = 1e-6
+    checked = 0
+
+    def sched(r):
+        return np.concatenate([r["contacts"], r["sliding"], r["segment_contacts"], r["segment_sliding"]], -1)
+
+    for preset in PRESETS:
+        # a continuous run of the forward simulator from 4 m before the first stump, at random
+        # targets; rollouts of CT substeps (fresh contacts) start from each of its PD ticks
+        r = np.random.default_rng(1)
+        sim = tq.Simulator(4, cfg)
+        c = sim.random_courses(r, course_config(preset))
+        sim.set_terrain(c)
+        ds.set_terrain(c[0])
+        q = np.tile(sim.model.stance_q(*DEFAULT_STANCE, height_above=0.5, x=c[0].boxes[0, 0] - 4.0), (4, 1))
+        qd = r.normal(size=q.shape) * 0.3
+        qd[:, 0] += 3.0
+        tg_all = q[None, :, 3:] + r.normal(size=(60, 4, 8)) * 0.3
+        sim.reset_envs(None, q, qd)
+        states = []
+        for tick in range(len(tg_all)):
+            states.append(sim.get_state())
+            sim.step(tg_all[tick], n_ticks=1)
+        for t0 in range(len(states) - n):
+            w = dict(q0=states[t0][0][:1], qd0=states[t0][1][:1], targets=tg_all[t0:t0 + n, :1])
+            o = ds.forward(w["q0"], w["qd0"], w["targets"])
+            seg = o["segment_contacts"]
+            if not (seg.any() and (seg == seg[:1]).all() and not o["contacts"].any()):
+                continue
+            base = sched(o)
+            wq = rng.normal(size=o["q"].shape)
+            wqd = rng.normal(size=o["q"].shape) * 0.01
+            g = ds.backward(wq, wqd)
+
+            def loss(q0=w["q0"], qd0=w["qd0"], targets=w["targets"], friction=None):
+                if friction is not None:
+                    ds.set_params(friction=friction)
+                out = ds.forward(q0, qd0, targets)
+                ds.reset_params()
+                assert (sched(out) == base).all(), "the stencil changed the contact schedule"
+                return (wq * out["q"]).sum() + (wqd * out["qd"]).sum()
+
+            for name, x in (("q0", w["q0"]), ("qd0", w["qd0"]), ("targets", w["targets"]),
+                            ("friction", ds.get_params()["friction"])):
+                d = rng.normal(size=x.shape)
+                fd = (loss(**{name: x + eps * d}) - loss(**{name: x - eps * d})) / (2 * eps)
+                ad = (g[name] * d).sum()
+                # a floor for gradients near zero (friction while sticking): FD round-off ~1e-8
+                assert abs(ad - fd) <= TOL * max(abs(fd), 1e-4), f"{preset}, tick {t0}, {name}: AD {ad} vs FD {fd}"
+            checked += 1
+    assert checked >= 3, f"only {checked} rollout(s) with a segment contact held throughout"
