@@ -69,9 +69,20 @@ class Layout:
     def __repr__(self):
         return f"Layout({', '.join(f'{n}[{c}x{w}]' for n, (_a, c, w) in self.blocks.items())})"
 
+    def block(self, name: str) -> Tuple[int, int, int]:
+        """``(start, count, width)`` of block ``name``; a ``ValueError`` naming the blocks if
+        there is none."""
+        if name not in self.blocks:
+            raise ValueError(f"block: unknown {name!r}; known: {', '.join(self.blocks)}")
+        return self.blocks[name]
+
+    def start(self, name: str) -> int:
+        """The first column of block ``name``."""
+        return self.block(name)[0]
+
     def columns(self, name: str) -> slice:
         """The columns of block ``name``."""
-        start, count, width = self.blocks[name]
+        start, count, width = self.block(name)
         return slice(start, start + count * width)
 
     def shaped(self, name: str, rows: np.ndarray, start=None) -> np.ndarray:

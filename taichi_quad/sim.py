@@ -54,25 +54,16 @@ RUNAWAY_POS = 1.0e6  # m: |x| or |y| above this is a blow-up
 BODY_SKIP_MARGIN = 1.0e-3
 
 
-def _columns(widths):
-    """{name: (start, stop)} of consecutive column blocks of the given widths, and the total."""
-    cols, at = {}, 0
-    for name, w in widths:
-        cols[name] = (at, at + w)
-        at += w
-    return cols, at
-
-
 # Simulator.read_outputs: the packed row of one env (flags as 0.0 / 1.0)
-_OUT_COLUMNS, _OUT_WIDTH = _columns([
+_OUT = Layout([(name, n, 1) for name, n in (
     ("q", N_Q), ("qd", N_Q), ("foot_contacts", N_LEGS), ("body_contacts", 1), ("blowup", 1),
     ("mean_abs_torques", N_JOINTS), ("joint_accelerations", N_JOINTS), ("joint_acceleration_sq", N_JOINTS),
-    ("foot_contact_fraction", N_LEGS)])
+    ("foot_contact_fraction", N_LEGS))])
 _OUT_Q, _OUT_QD, _OUT_FEET, _OUT_BODY, _OUT_BLOWUP, _OUT_TAU, _OUT_QDD, _OUT_QDD_SQ, _OUT_FEET_FRAC = (
-    _OUT_COLUMNS[k][0] for k in _OUT_COLUMNS)
+    _OUT.start(k) for k in _OUT.blocks)
 # Simulator.reset_envs: the packed row of one reset env
-_RESET_COLUMNS, _RESET_WIDTH = _columns([("q", N_Q), ("qd", N_Q), ("targets", N_JOINTS), ("force", 3)])
-_RESET_Q, _RESET_QD, _RESET_T, _RESET_F = (_RESET_COLUMNS[k][0] for k in _RESET_COLUMNS)
+_RESET = Layout([("q", N_Q, 1), ("qd", N_Q, 1), ("targets", N_JOINTS, 1), ("force", 3, 1)])
+_RESET_Q, _RESET_QD, _RESET_T, _RESET_F = (_RESET.start(k) for k in _RESET.blocks)
 
 
 def state_layout(n_contact_points: int) -> Layout:
@@ -227,7 +218,7 @@ class StepKernels:
     @ti.kernel
     def reset_rows(self, sa: ti.types.ndarray(), ids: ti.types.ndarray(),
                    rows: ti.types.ndarray()):
-        """Env ids[r] from row r of ``rows`` (_RESET_COLUMNS: q, qd, targets, body force), its
+        """Env ids[r] from row r of ``rows`` (_RESET's blocks: q, qd, targets, body force), its
         contact state cleared as by set_state."""
         S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
@@ -243,7 +234,7 @@ class StepKernels:
 
     @ti.kernel
     def read_outputs(self, sa: ti.types.ndarray(), out: ti.types.ndarray()):
-        """Every output of env e into row e of ``out`` (n_envs, _OUT_WIDTH), columns _OUT_COLUMNS."""
+        """Every output of env e into row e of ``out`` (n_envs, _OUT.width), blocks of _OUT."""
         S = ti.static([self.state.view(sa)])[0]
         ti.loop_config(serialize=True)
         for e in range(sa.shape[0] // ti.static(self.state.width)):
@@ -752,13 +743,12 @@ class Simulator:
         (n, 3) for the envs ``env_ids`` (each None: targets = q's joint angles, force = 0)."""
         ids = self._ids(env_ids)
         q, qd = self._checked_state(len(ids), q, qd)
-        rows = np.empty((len(ids), _RESET_WIDTH), self.np_float)
-        c = _RESET_COLUMNS
-        rows[:, slice(*c["q"])] = q
-        rows[:, slice(*c["qd"])] = qd
-        rows[:, slice(*c["targets"])] = q[:, 3:] if targets is None else \
-            self._rows("targets", targets, len(ids), N_JOINTS)
-        rows[:, slice(*c["force"])] = 0.0 if body_force is None else self._rows("body_force", body_force, len(ids), 3)
+        rows = np.empty((len(ids), _RESET.width), self.np_float)
+        c = _RESET.columns
+        rows[:, c("q")] = q
+        rows[:, c("qd")] = qd
+        rows[:, c("targets")] = q[:, 3:] if targets is None else self._rows("targets", targets, len(ids), N_JOINTS)
+        rows[:, c("force")] = 0.0 if body_force is None else self._rows("body_force", body_force, len(ids), 3)
         if len(ids):
             self.kernels.reset_rows(self.state, ids, rows)  # set_state's clearing and the controls, one launch
 
@@ -769,9 +759,9 @@ class Simulator:
         ``foot_contact_fraction`` (n, 4): the fraction of the call's substeps each lower leg touched.
         (The kernel fills one packed array, of which these are views: each ndarray argument of a
         launch costs about as much as the launch itself, docs/throughput.md.)"""
-        packed = np.empty((self.n_envs, _OUT_WIDTH), self.np_float)
+        packed = np.empty((self.n_envs, _OUT.width), self.np_float)
         self.kernels.read_outputs(self.state, packed)
-        out = {k: packed[:, a:b] for k, (a, b) in _OUT_COLUMNS.items()}
+        out = {k: packed[:, _OUT.columns(k)] for k in _OUT.blocks}
         for k in ("body_contacts", "blowup"):
             out[k] = out[k][:, 0]
         for k in ("foot_contacts", "body_contacts", "blowup"):
@@ -923,18 +913,15 @@ class Simulator:
         """A NumPy copy of one block of the state (its names: ``layout.blocks``; e.g. ``q``
         (n_envs, 11), ``anchor`` (n_envs, n_contact_points, 2), ``blowup`` (n_envs,) int32):
         with :meth:`write_block`, what a checkpoint of the simulator keeps."""
-        if name not in self.layout.blocks:
-            raise ValueError(f"block: unknown {name!r}; known: {', '.join(self.layout.blocks)}")
+        self.layout.block(name)  # a clear error for an unknown name
         return self._read(name)
 
     def write_block(self, name: str, values, env_ids=None) -> None:
         """Set one block of the state of the envs ``env_ids`` (all if None) from an array shaped
         as :meth:`read_block` gives it (rows of those envs).  No checks of the physics: a
         restore of what :meth:`read_block` read."""
-        if name not in self.layout.blocks:
-            raise ValueError(f"block: unknown {name!r}; known: {', '.join(self.layout.blocks)}")
+        _start, count, width = self.layout.block(name)
         ids = self._ids(env_ids)
-        _start, count, width = self.layout.blocks[name]
         v = np.asarray(values)
         if v.size != len(ids) * count * width:
             raise ValueError(f"{name}: expected {len(ids)} rows of {count * width} values, got shape {v.shape}")

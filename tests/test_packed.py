@@ -54,5 +54,9 @@ def test_bad_layouts_and_augmented_integer_assignment_are_errors(f32):
     with pytest.raises(ValueError, match="kind"):
         Layout([("a", 2, 2, "i")])
     assert Layout([("a", 2, 1)]) == Layout([("a", 2, 1)]) != Layout([("a", 2, 1, "i")])
+    lay = Layout([("a", 2, 1), ("b", 3, 2)])
+    assert lay.block("b") == (2, 3, 2) and lay.start("b") == 2 and lay.columns("b") == slice(2, 8)
+    with pytest.raises(ValueError, match="unknown 'c'; known: a, b"):
+        lay.columns("c")
     with pytest.raises(Exception, match="plain assignment"):
         _augassign_int(LAYOUT.allocate(1, ti.f32))
