@@ -514,18 +514,9 @@ class DiffSimulator:
                     ci = self.seg_ci[s, e, slot]
                     side = self.seg_side[s, e, slot]
                 else:
-                    best = P.segment_radius
-                    mid_x = a[0] + 0.5 * L * u[0]
-                    half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
-                    for c in range(T.n_corners[e]):
-                        wc = T.corners[e, c]
-                        if ti.abs(wc[0] - mid_x) <= half_x:
-                            _s, off, cr = dyn.segment_corner(a, u, L, wc)
-                            dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
-                            if dist < best:
-                                best = dist
-                                ci = c
-                                side = ti.select(cr >= 0.0, 1.0, -1.0)
+                    # every corner: those out of the legs' reach are never nearest (the forward
+                    # simulator scans a window of them)
+                    ci, side = dyn.nearest_corner(P, T, e, a, u, L, 0, T.n_corners[e])
                 if ci >= 0:
                     wc = T.corners[e, ci]
                     s_c, off, cr = dyn.segment_corner(a, u, L, wc)

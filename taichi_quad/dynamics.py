@@ -323,6 +323,28 @@ def segment_corner(a, u, length, c):
 
 
 @ti.func
+def nearest_corner(P: ti.template(), T: ti.template(), e, a, u, length, c_lo, c_hi):
+    """The corner a leg segment (from a along unit u, ``length``) newly touches: among env e's
+    terrain corners ``[c_lo, c_hi)`` (``T``, the terrain's kernel view) the nearest within the
+    capsule's radius, and the side of the axis it lies on (+-1); (-1, 1.0) if none is."""
+    ci = -1
+    side = 1.0
+    best = P.segment_radius
+    mid_x = a[0] + 0.5 * length * u[0]
+    half_x = 0.5 * length * ti.abs(u[0]) + P.segment_radius
+    for c in range(c_lo, c_hi):
+        w = T.corners[e, c]
+        if ti.abs(w[0] - mid_x) <= half_x:
+            _s, off, cr = segment_corner(a, u, length, w)
+            dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
+            if dist < best:
+                best = dist
+                ci = c
+                side = ti.select(cr >= 0.0, 1.0, -1.0)
+    return ci, side
+
+
+@ti.func
 def segment_contact_geometry(P: ti.template(), u, s, off, cr, side, length):
     """Penetration d (< 0: touching) and the terrain's outward normal n at a leg capsule of
     radius ``segment_radius`` touching a corner: on the segment's interior the distance is

@@ -400,18 +400,7 @@ class StepKernels:
                 ci = S.seg_corner[e, slot]
                 side = S.seg_side[e, slot]
             else:
-                best = P.segment_radius
-                mid_x = a[0] + 0.5 * L * u[0]
-                half_x = 0.5 * L * ti.abs(u[0]) + P.segment_radius
-                for c in range(c_lo, c_hi):
-                    w = T.corners[e, c]
-                    if ti.abs(w[0] - mid_x) <= half_x:
-                        s_c, off, cr = dyn.segment_corner(a, u, L, w)
-                        dist = ti.sqrt(off[0] * off[0] + off[1] * off[1])
-                        if dist < best:
-                            best = dist
-                            ci = c
-                            side = ti.select(cr >= 0.0, 1.0, -1.0)
+                ci, side = dyn.nearest_corner(P, T, e, a, u, L, c_lo, c_hi)
             if ci < 0:
                 self._seg_release(S, e, slot)
             else:
