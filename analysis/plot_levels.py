@@ -2,10 +2,14 @@
 with its 95 % t band over the training seeds (the vision benchmark's figure).
 
     python analysis/plot_levels.py experiments/sweeps/vision_d/summary.json --out figures/vision_levels.png
+    python analysis/plot_levels.py experiments/sweeps/vision_d/summary.json \
+        experiments/sweeps/vision_d16/summary.json --out figures/vision_levels.png   # several sweeps
 
-Reads the sweep's ``summary.json`` (its ``levels``: mean and t half-width per difficulty) and
+Reads each sweep's ``summary.json`` (its ``levels``: mean and t half-width per difficulty) and
 writes a 150 dpi PNG with two panels, success and falls, rough courses solid and flat dashed.
-The figure's footer names the sweep, its commit and machine, and the command.
+With several sweeps, every row is drawn; rows of one experiment in two sweeps are told apart
+by their training length (env steps) in the legend.  The figure's footer names the sweeps,
+their commits and machines, and the command.
 """
 import argparse
 import sys
@@ -54,13 +58,46 @@ def plot(summary: dict, out, command: str = "") -> Path:
     return save(fig, out, summary, command or "python analysis/plot_levels.py")
 
 
+def merge(summaries: list) -> dict:
+    """One summary of the rows of several sweeps' summaries, keyed ``<sweep>/<experiment>``;
+    where an experiment stands in more than one, its label names its training length.  The
+    provenance fields join those of every sweep."""
+    if len(summaries) == 1:
+        return summaries[0]
+    count = {}
+    for s in summaries:
+        for name in s["rows"]:
+            count[name] = count.get(name, 0) + 1
+    rows = {}
+    for s in summaries:
+        for name, r in s["rows"].items():
+            r = dict(r)
+            steps = (r.get("global_step") or {}).get("mean")
+            if count[name] > 1 and steps:
+                r["label"] = f"{r['label']}, {steps / 1e6:.0f} M steps"
+            rows[f"{s['sweep']}/{name}"] = r
+
+    def joined(key):
+        out = []
+        for s in summaries:
+            for v in str(s.get(key, "")).split(", "):
+                if v and v not in out:
+                    out.append(v)
+        return ", ".join(out)
+
+    return dict(summaries[0], rows=rows, sweep=" + ".join(s["sweep"] for s in summaries), commit=joined("commit"),
+                machine=joined("machine"), date=max(s["date"] for s in summaries),
+                complete=all(s.get("complete", True) for s in summaries))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("summary", help="a sweep's summary.json (run with --eval-levels)")
+    ap.add_argument("summary", nargs="+", help="sweeps' summary.json files (run with --eval-levels)")
     ap.add_argument("--out", default="figures/levels.png")
     args = ap.parse_args(argv)
-    summary = read_summary(ap, args.summary, lambda s: any(r.get("levels") for r in s.get("rows", {}).values()),
-                           "its trials were not evaluated per difficulty (run the sweep with --eval-levels)")
+    summary = merge([read_summary(ap, p, lambda s: any(r.get("levels") for r in s.get("rows", {}).values()),
+                                  "its trials were not evaluated per difficulty (run the sweep with --eval-levels)")
+                     for p in args.summary])
     cmd = " ".join(["python analysis/plot_levels.py", *(sys.argv[1:] if argv is None else argv)])
     print(f"wrote {plot(summary, args.out, cmd)}")
     return 0

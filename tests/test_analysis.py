@@ -153,6 +153,24 @@ def test_plot_levels_draws_a_band_per_experiment(tmp_path):
 
     img = mpimg.imread(out)
     assert img.shape[0] > 500 and img.shape[1] > 1500 and img[..., :3].std() > 0.05
+    # two sweeps, one experiment in both: every row drawn, told apart by training length
+    for t in grid[:3]:
+        t.metrics["global_step"] = 16_000_000
+    (tmp_path / "longer.json").write_text(json.dumps(summarise(grid[:3], "levels_longer")))
+    from importlib import util
+
+    spec = util.spec_from_file_location("plot_levels", ROOT / "analysis" / "plot_levels.py")
+    mod = util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    merged = mod.merge([json.loads((tmp_path / f).read_text()) for f in ("summary.json", "longer.json")])
+    assert sorted(merged["rows"]) == ["levels_longer/vision_seeing", "levels_test/vision_blind",
+                                      "levels_test/vision_seeing"]
+    assert merged["rows"]["levels_longer/vision_seeing"]["label"].endswith(", 16 M steps")
+    assert merged["sweep"] == "levels_test + levels_longer"
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_levels.py"), str(tmp_path / "summary.json"),
+                        str(tmp_path / "longer.json"), "--out", str(tmp_path / "two.png")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
     (tmp_path / "plain.json").write_text(json.dumps(summarise(grid[:1], "plain") | {"rows": {}}))
     r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_levels.py"), str(tmp_path / "plain.json")],
                        capture_output=True, text=True, timeout=120)
