@@ -346,3 +346,48 @@ def test_sweep_summary_carries_the_gait_and_plot_gait_map_draws_it(tmp_path):
     assert mpimg.imread(out)[..., :3].std() > 0.05
     ser = pg.map_series(s)  # two series, w1 and w3, each by speed
     assert set(ser) == {"gait_w1", "gait_w3"} and [p["gait"] for p in ser["gait_w1"]] == ["trot", "bound"]
+
+
+def test_scripted_gait_targets_follow_the_pattern():
+    from taichi_quad.analysis.scripted import grid, pattern_targets
+    from taichi_quad.config import DEFAULT_STANCE
+
+    h0, k0 = DEFAULT_STANCE
+    ph = np.array([[0.0, 0.5, 0.25, 0.75]])
+    # at t = 0 leg 0 touches down: hip forward by the amplitude, knee at its stance angle
+    tg = pattern_targets(0.0, ph, [1.0], [0.4], [0.3], [0.5])
+    assert tg.shape == (1, 8) and tg[0, 0] == pytest.approx(h0 + 0.3) and tg[0, 1] == pytest.approx(k0)
+    # leg 1 (phase 0.5) is mid-swing at t = 0 with duty 0.4 -> theta 0.5, u = 1/6: hip on its way forward,
+    # knee bent by amp sin(pi / 6); at theta = 0.7 (mid-swing) the knee is bent by the full amplitude
+    assert tg[0, 3] == pytest.approx(k0 - 0.5 * np.sin(np.pi / 6))
+    mid = pattern_targets(0.7, np.zeros((1, 4)), [1.0], [0.4], [0.3], [0.5])
+    assert mid[0, 1] == pytest.approx(k0 - 0.5) and mid[0, 0] == pytest.approx(h0)
+    # end of stance: hip back by the amplitude; one cycle later the same targets
+    end = pattern_targets(0.4 - 1e-9, np.zeros((1, 4)), [1.0], [0.4], [0.3], [0.5])
+    assert end[0, 0] == pytest.approx(h0 - 0.3, abs=1e-6)
+    assert pattern_targets(1.3, ph, [1.0], [0.4], [0.3], [0.5]) == pytest.approx(pattern_targets(0.3, ph, [1.0], [0.4],
+                                                                                              [0.3], [0.5]))
+    with pytest.raises(ValueError, match="duty"):
+        pattern_targets(0.0, ph, [1.0], [1.0], [0.3], [0.5])
+    g = grid(["trot", "bound"], [1.0, 2.0], [None, 0.5], [0.3], [0.5])
+    assert len(g["freq"]) == 8 and set(g["pattern"]) == {"trot", "bound"} and g["phases"].shape == (8, 4)
+    assert sorted(set(g["duty"][g["pattern"] == "trot"])) == [0.4, 0.5]  # the pattern's own, and 0.5
+    with pytest.raises(ValueError, match="unknown"):
+        grid(["gallop"], [1.0], [None], [0.3], [0.5])
+
+
+def test_scripted_gaits_script_runs_and_measures(tmp_path):
+    out, js = tmp_path / "s.png", tmp_path / "s.json"
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "scripted_gaits.py"), "--patterns", "trot", "bound",
+                        "--freqs", "1.2", "--duties", "--hip-amps", "0.3", "--knee-amps", "0.6", "--seconds", "5",
+                        "--settle", "2", "--json", str(js), "--out", str(out)], capture_output=True, text=True,
+                       timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    d = json.loads(js.read_text())
+    assert d["robots"] == 2 and set(d["patterns"]) == {"trot", "bound"} and len(d["runs"]) == 2
+    for run in d["runs"]:
+        assert run["fell"] or np.isfinite(run["gait"]["speed"])  # measured
+    assert out.stat().st_size > 10_000
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "scripted_gaits.py"), "--seconds", "3", "--settle", "2"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 2 and "at least 2 s" in r.stderr

@@ -1,0 +1,145 @@
+"""Scripted gaits: a footfall pattern forced on the robot by open-loop joint targets, to measure
+what a gait costs this robot without a policy that chose it.
+
+Each leg follows the same cycle, shifted by its touchdown phase (``gait.PATTERNS``: Hildebrand's
+patterns in this robot's leg order, 0/1 front near/far, 2/3 rear near/far).  In a cycle of
+``1 / freq`` seconds the leg's phase theta runs 0 .. 1; theta = 0 is the touchdown:
+
+* stance, theta in [0, duty): the hip sweeps from ``hip0 + hip_amp`` (forward) to
+  ``hip0 - hip_amp`` as a half cosine, the knee at its stance angle: the foot pushes back;
+* swing, theta in [duty, 1): the hip returns as a half cosine and the knee bends by up to
+  ``knee_amp`` (a half sine) to lift the foot.
+
+The stance angles are the env's start stance (``DEFAULT_STANCE``).  :func:`pattern_targets` is
+the pure generator; :func:`run` drives a batch of envs on flat ground with one parameter set per
+env and measures each with the evaluations' own gait metrics (``gait.batch_gait``: speed, Froude
+number, cost of transport, the gait name the classifier gives the footfalls it sees).
+"""
+from typing import Dict, Sequence
+
+import numpy as np
+
+from ..config import DEFAULT_STANCE
+from . import gait as gait_mod
+from .anticipation import _step_alive
+
+KEYS = ("freq", "duty", "hip_amp", "knee_amp")
+
+
+def pattern_targets(t, phases, freq, duty, hip_amp, knee_amp, stance=DEFAULT_STANCE) -> np.ndarray:
+    """Joint targets (n, 8) at time ``t`` (s) of n scripted robots: ``phases`` (n, 4) touchdown
+    phases (cycles), ``freq`` (n,) stride frequency (Hz), ``duty`` (n,) stance fraction in
+    (0, 1), ``hip_amp`` (n,) and ``knee_amp`` (n,) (rad).  Order: hip, knee of leg 0, 1, 2, 3."""
+    phases = np.atleast_2d(np.asarray(phases, float))
+    freq, duty, hip_amp, knee_amp = (np.asarray(v, float).reshape(-1, 1) for v in (freq, duty, hip_amp, knee_amp))
+    if np.any(freq <= 0) or np.any((duty <= 0) | (duty >= 1)):
+        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
+    theta = np.mod(freq * t - phases, 1.0)  # (n, 4)
+    stance_part = theta < duty
+    u_st = np.clip(theta / duty, 0.0, 1.0)
+    u_sw = np.clip((theta - duty) / (1.0 - duty), 0.0, 1.0)
+    hip = np.where(stance_part, hip_amp * np.cos(np.pi * u_st), -hip_amp * np.cos(np.pi * u_sw)) + stance[0]
+    knee = stance[1] - np.where(stance_part, 0.0, knee_amp * np.sin(np.pi * u_sw))
+    out = np.empty((phases.shape[0], 8))
+    out[:, 0::2] = hip
+    out[:, 1::2] = knee
+    return out
+
+
+def grid(patterns: Sequence[str], freqs, duties, hip_amps, knee_amps) -> Dict[str, np.ndarray]:
+    """Every combination of the patterns (names of ``gait.PATTERNS``) and parameters, as arrays
+    of one entry per combination: ``pattern`` (names), ``phases`` (n, 4) and :data:`KEYS`.  A
+    duty of None takes the pattern's own."""
+    unknown = [p for p in patterns if p not in gait_mod.PATTERNS]
+    if unknown:
+        raise ValueError(f"patterns: unknown {unknown}; known: {', '.join(gait_mod.PATTERNS)}")
+    rows = []
+    for p in patterns:
+        ph, own = gait_mod.PATTERNS[p]
+        for f in freqs:
+            for d in duties:
+                for h in hip_amps:
+                    for k in knee_amps:
+                        rows.append((p, ph, f, own if d is None else d, h, k))
+    if not rows:
+        raise ValueError("grid: no combination (an empty list of patterns or values)")
+    p, ph, f, d, h, k = zip(*rows)
+    return dict(pattern=np.array(p), phases=np.array(ph, float), freq=np.array(f, float), duty=np.array(d, float),
+                hip_amp=np.array(h, float), knee_amp=np.array(k, float))
+
+
+def run(params: Dict[str, np.ndarray], seconds: float = 12.0, settle_s: float = 3.0, seed: int = 0,
+        progress=None) -> dict:
+    """Drive one robot per entry of ``params`` (:func:`grid`) on flat ground for ``seconds``
+    with its scripted targets (updated every policy step, 25 Hz), autoreset off: a robot that
+    falls stays down.  Returns per robot ``fell`` and the gait of its time after ``settle_s``
+    (``gait.batch_gait``'s per-episode dicts, None where it fell before 2 s of that were left),
+    and the run's settings.  ``progress``: called with (step, steps)."""
+    import taichi_quad as tq
+    from ..envs.vector import ensure_taichi
+
+    ensure_taichi()
+    n = len(params["freq"])
+    env = tq.QuadVecEnv(num_envs=n, rough=False, autoreset_mode="disabled")
+    env.reset(seed=seed)
+    env.set_course(tq.Terrain.from_primitives([tq.Flat(0.0)]))
+    dt = env.config.model.step_dt
+    steps = int(round(seconds / dt))
+    contact, x, joints, power = [], [], [], []
+    alive = np.ones(n, bool)
+    length = np.full(n, steps)
+    fell = np.zeros(n, bool)
+    for t in range(steps):
+        tg = pattern_targets(t * dt, params["phases"], params["freq"], params["duty"], params["hip_amp"],
+                             params["knee_amp"])
+        a = np.clip(env.targets_to_action(tg), -1.0, 1.0).astype(np.float32)
+        if not alive.any():
+            break
+        _obs, _r, term, trunc, info = env.step(a) if alive.all() else _step_alive(env, a, alive)
+        st = env.state()
+        contact.append(st["foot_contacts"].astype(bool) & alive[:, None])
+        x.append(st["q"][:, 0].copy())
+        joints.append(st["q"][:, 3:].copy())
+        power.append(np.where(alive, np.asarray(info["power"], float), 0.0))
+        ended = alive & (np.asarray(term) | np.asarray(trunc))
+        fell |= ended & np.asarray(info["fell"], bool)
+        length[ended] = t + 1
+        alive &= ~ended
+        if progress is not None:
+            progress(t + 1, steps)
+    cfg = env.config.model
+    per, summary = gait_mod.batch_gait(np.array(contact), np.array(x), np.array(joints), np.array(power), length, dt,
+                                       limits=(np.array(cfg.joint_lower), np.array(cfg.joint_upper)),
+                                       mass=cfg.total_mass, leg_length=cfg.upper_length + cfg.lower_length,
+                                       settle_s=settle_s, g=abs(cfg.gravity))
+    env.close()
+    return dict(fell=fell, steps=length, gait=per, seconds=seconds, settle_s=settle_s, policy_dt=dt,
+                mass=float(cfg.total_mass), leg_length=float(cfg.upper_length + cfg.lower_length))
+
+
+def best_per_pattern(params: dict, result: dict, min_speed: float = 0.5) -> dict:
+    """For each pattern: how many of its runs stayed up and moved forward at >= ``min_speed``
+    m/s (``moving``), how many the classifier named as the pattern forced
+    (``named_as_forced``), and the run of lowest cost of transport among the moving ones
+    (``best``) and among those that also held the pattern (``best_held``): its parameters,
+    speed, Froude number, cost of transport, stride CV, duty and the name it was given."""
+    out = {}
+    for p in dict.fromkeys(params["pattern"].tolist()):
+        idx = np.nonzero(params["pattern"] == p)[0]
+        moving = [i for i in idx if not result["fell"][i] and result["gait"][i] is not None
+                  and result["gait"][i]["speed"] >= min_speed and np.isfinite(result["gait"][i]["cost_of_transport"])]
+        held = [i for i in moving if result["gait"][i]["gait"] == p]
+        named = sum(1 for i in idx if result["gait"][i] is not None and result["gait"][i]["gait"] == p)
+
+        def cheapest(ids):
+            if not ids:
+                return None
+            i = min(ids, key=lambda j: result["gait"][j]["cost_of_transport"])
+            g = result["gait"][i]
+            return dict({k: float(params[k][i]) for k in KEYS}, speed=g["speed"], froude=g["froude"],
+                        cost_of_transport=g["cost_of_transport"], gait=g["gait"], stride_cv=g["stride_cv"],
+                        duty_mean=g["duty_mean"])
+
+        out[p] = dict(runs=int(len(idx)), moving=len(moving), named_as_forced=int(named), best=cheapest(moving),
+                      best_held=cheapest(held))
+    return out
