@@ -31,17 +31,20 @@ def _no_display_env():
 def test_play_runs_headless_with_keys_and_a_screenshot(tmp_path):
     shot = tmp_path / "shot.png"
     env = dict(_no_display_env(), SDL_VIDEODRIVER="dummy")
-    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "play.py"), "--max-frames", "60", "--fps", "0",
-                        "--script", "5:l,8:space,10:right,12:space,20:p,30:r,35:l,40:p,41:p,42:p,43:p,44:p", "--screenshot", str(shot)],
+    # every policy in policies/, drs first: p cycles through them and back to drs
+    names = ["drs"] + sorted(f.stem for f in (ROOT / "policies").glob("*.pt") if f.stem != "drs")
+    cycle = ",".join(f"{40 + i}:p" for i in range(len(names) - 1))
+    frames = 40 + len(names) + 10
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "play.py"), "--max-frames", str(frames), "--fps", "0",
+                        "--script", f"5:l,8:space,10:right,12:space,20:p,30:r,35:l,{cycle}", "--screenshot", str(shot)],
                        capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     log = r.stdout
-    # every policy in policies/, drs first: p cycles through them and back to drs
-    for line in ("policies: drs, blind, hard_baseline, hard_blind, hard_drs, static", "lidar fan off", "paused",
-                 "one step", "running", "policy blind", "new course (seed 1)", "lidar fan on", "policy hard_baseline",
-                 "policy hard_blind", "policy hard_drs",
-                 "policy static", "policy drs", "60 frames"):
+    for line in (f"policies: {', '.join(names)}", "lidar fan off", "paused", "one step", "running",
+                 f"policy {names[1]}", "new course (seed 1)", "lidar fan on",
+                 *(f"policy {n}" for n in names[2:]), "policy drs", f"{frames} frames"):
         assert line in log, (line, log)
+    assert log.index(f"policy {names[-1]}") < log.rindex("policy drs")  # back to drs at the end
     import pygame
 
     img = pygame.surfarray.array3d(pygame.image.load(str(shot))).swapaxes(0, 1)
