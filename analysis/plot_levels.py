@@ -45,16 +45,18 @@ def plot(summary: dict, out, command: str = "") -> Path:
         for terrain, style in (("rough", "-"), ("flat", "--")):
             for name, (d, m, lo, hi) in series(summary, f"{terrain}_{what}").items():
                 c = colors(names.index(name) % 10)
-                label = f"{summary['rows'][name]['label']} ({terrain}, {len(summary['rows'][name]['seeds'])} seeds)"
+                # one legend entry per experiment (its rough line); flat is the same colour, dashed
+                label = (f"{summary['rows'][name]['label']} ({len(summary['rows'][name]['seeds'])} seeds)"
+                         if terrain == "rough" else None)
                 ax.plot(d, [100 * x for x in m], style, color=c, marker="o", ms=3, label=label)
                 if terrain == "rough":
                     ax.fill_between(d, [100 * x for x in lo], [100 * x for x in hi], color=c, alpha=0.15, lw=0)
         ax.set_xlabel("course difficulty d")
-        ax.set_ylabel(f"{title} % (rough solid, band: 95 % t over seeds)")
+        ax.set_ylabel(f"{title} % (band: 95 % t over seeds)")
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"Success against difficulty, sweep {summary['sweep']}")
+    fig.suptitle(f"Success against difficulty, sweep {summary['sweep']} (rough courses solid, flat dashed)")
     return save(fig, out, summary, command or "python analysis/plot_levels.py")
 
 

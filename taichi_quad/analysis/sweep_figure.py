@@ -24,10 +24,13 @@ def save(fig, out, summary: dict, command: str) -> Path:
     unfinished), then ``out`` as a PNG."""
     import matplotlib.pyplot as plt
 
+    import textwrap
+
     partial = "" if summary.get("complete", True) else " | PARTIAL: some trials unfinished"
-    fig.text(0.01, 0.005, f"{command} | commit {summary['commit']} | {summary['machine']} | {summary['date'][:10]}"
-             f"{partial}", fontsize=6, color="0.4")
-    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+    foot = textwrap.wrap(f"{command} | commit {summary['commit']} | {summary['machine']} | {summary['date'][:10]}"
+                         f"{partial}", 220)
+    fig.text(0.01, 0.005, "\n".join(foot), fontsize=6, color="0.4")
+    fig.tight_layout(rect=(0, 0.02 + 0.018 * len(foot), 1, 0.95))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI)
