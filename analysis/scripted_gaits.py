@@ -70,9 +70,9 @@ def main(argv=None) -> int:
                seconds=args.seconds, settle_s=args.settle, min_speed=args.min_speed, robots=n,
                mass=res["mass"], leg_length=res["leg_length"], patterns=best, reference=ref,
                runs=[dict(pattern=str(params["pattern"][i]), **{k: float(params[k][i]) for k in sc.KEYS},
-                          fell=bool(res["fell"][i]), gait=res["gait"][i]) for i in range(n)])
+                          fell=bool(res["fell"][i]), gait=_scalars(res["gait"][i])) for i in range(n)])
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=1, default=float))
+    Path(args.json).write_text(json.dumps(out, default=float) + "\n")
     draw(out, Path(args.out))
     for p, r in best.items():
         b = r["best_held"] or {}
@@ -80,6 +80,12 @@ def main(argv=None) -> int:
               + (f"CoT {b['cost_of_transport']:.2f} at {b['speed']:.2f} m/s (Fr {b['froude']:.2f})" if b else "none"))
     print(f"wrote {args.json} and {args.out} ({time.time() - t0:.0f} s)")
     return 0
+
+
+def _scalars(g):
+    """A run's gait record without its per-leg lists (phases, duties, stride lengths)."""
+    return None if g is None else {k: (round(v, 5) if isinstance(v, float) else v) for k, v in g.items()
+                                   if not isinstance(v, (list, tuple))}
 
 
 def reference(path: str):
