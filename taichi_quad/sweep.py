@@ -134,18 +134,20 @@ def _copy_resume_files(src: Path, run_dir: Path) -> None:
         shutil.copy(src / "metrics.jsonl", run_dir / "metrics.jsonl")
 
 
-def extendable_trials(path) -> dict:
-    """{"experiment:seed": {folder, checkpoint}} of the finished trials of the sweep folder
-    ``path`` whose last checkpoint (``checkpoint_*/last.pt``, kept by Ray beside the trial's
-    record) is on this machine: what ``--extend`` trains on from.  Raises if the folder has no
-    finished trial, or if a finished one's checkpoint is missing (a sweep trained elsewhere:
-    its checkpoints stay on the machine that trained it)."""
+def extendable_trials(path, keys) -> dict:
+    """{"experiment:seed": {sweep, folder, checkpoint}} for the ``keys`` ("experiment:seed")
+    among the finished trials of the sweep folder ``path``, each with its last checkpoint
+    (``checkpoint_*/last.pt``, kept by Ray beside the trial's record): what ``--extend`` trains
+    on from.  Raises naming the keys with no finished trial there, or whose checkpoint is not on
+    this machine (a sweep trained elsewhere: its checkpoints stay on the machine that trained it)."""
     path = Path(path)
     done = finished_trials(path) if path.is_dir() else {}
-    if not done:
-        raise ValueError(f"--extend: {path} holds no finished trial to train on from")
+    absent = [k for k in keys if k not in done]
+    if absent:
+        raise ValueError(f"--extend: sweep {path.name!r} has no finished trial for {', '.join(absent)}")
     out, missing = {}, []
-    for key, rec in done.items():
+    for key in keys:
+        rec = done[key]
         cks = sorted((path / rec["folder"]).glob("checkpoint_*/last.pt"))
         if cks:
             out[key] = dict(sweep=path.name, folder=rec["folder"], checkpoint=str(cks[-1].parent.resolve()))
@@ -404,19 +406,18 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
         ray.init(address=address or os.environ.get("RAY_ADDRESS"), log_to_driver=verbose > 1,
                  include_dashboard=False, runtime_env=_runtime_env())
     fail = dict(fail or {})
+    restorable = tune.Tuner.can_restore(str(path))
+    # without Ray's state, the trials an earlier run finished (the records git holds) are not rerun
+    prior = {} if restorable or not path.is_dir() else finished_trials(path)
     ext = {}
     if extend:
         if total_steps is None:
             raise ValueError("--extend needs --total-steps: how far to train the extended trials")
         if extend == sweep_name:
             raise ValueError("--extend: name another sweep than this one")
-        ext = extendable_trials(storage / extend)
-        absent = [f"{n}:{s}" for n in names for s in seeds if f"{n}:{int(s)}" not in ext]
-        if absent:
-            raise ValueError(f"--extend: sweep {extend!r} has no finished trial for {', '.join(absent)}")
-    restorable = tune.Tuner.can_restore(str(path))
-    # without Ray's state, the trials an earlier run finished (the records git holds) are not rerun
-    prior = {} if restorable or not path.is_dir() else finished_trials(path)
+        # the checkpoints of the trials still to train (a finished one stands on its record)
+        todo = [f"{n}:{int(s)}" for n in names for s in seeds if f"{n}:{int(s)}" not in prior]
+        ext = extendable_trials(storage / extend, todo) if todo and not restorable else {}
     if prior:
         print(f"[sweep] {path}: no Ray state; {len(prior)} finished trial(s) from the trial records are kept",
               flush=True)
