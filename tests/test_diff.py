@@ -229,7 +229,9 @@ def test_every_env_gets_its_gradient_at_other_env_counts(f64, n_envs):
     """Robots in flight, a loss on the final state: every env's q0, qd0 and mass gradients
     agree with finite differences (with 2 envs, env 1's gradient was once all zero: Taichi's
     reverse mode of a serialised env loop).  With the module's 5 envs this covers 1, 2 and 5."""
-    ds = tq.DiffSimulator(n_envs, 20)
+    # robots in flight touch nothing: without the segment contacts' kernels, each of these
+    # DiffSimulators compiles less (fields compile per instance)
+    ds = tq.DiffSimulator(n_envs, 20, config=tq.ModelConfig(segment_contacts=False))
     m = ds.sim.model
     rng = np.random.default_rng(n_envs)
     q0 = np.stack([m.stance_q(*DEFAULT_STANCE, height_above=1.0 + 0.2 * e, x=2.0 + 3 * e) for e in range(n_envs)])
