@@ -88,7 +88,7 @@ def collect(policy, episodes: int = 200, seed: int = 2**20 + 5000, rough: bool =
         a[~alive] = env.stance_action  # ended envs are frozen (DISABLED autoreset): any action
         if not alive.any():
             break
-        obs, r, term, trunc, info = env.step(a) if alive.all() else _step_alive(env, a, alive)
+        obs, r, term, trunc, info = env.step(a) if alive.all() else step_alive(env, a, alive)
         ended = (term | trunc) & alive
         success |= ended & info["success"]
         fell |= ended & info["fell"]
@@ -102,7 +102,7 @@ def collect(policy, episodes: int = 200, seed: int = 2**20 + 5000, rough: bool =
                  step_dt=env.sim.config.step_dt, label=label or str(policy))
 
 
-def _step_alive(env, a, alive):
+def step_alive(env, a, alive):
     """Step with the ended envs reset in place first (DISABLED autoreset refuses to step them);
     their records are masked by ``alive`` afterwards."""
     env.reset(options={"reset_mask": ~alive & env.needs_reset})

@@ -175,6 +175,14 @@ SETTLE_S = 1.5  # s: the start of an episode left out of its gait (the robot dro
 GAIT_KEYS = ("stride_cv", "duty_mean", "speed", "froude", "cost_of_transport", "at_limit_max")
 
 
+def batch_gait_args(model_cfg, dt: float) -> dict:
+    """The robot's part of :func:`batch_gait`'s arguments from its ``ModelConfig``: the
+    per-step ``dt``, joint limits, total mass, leg length (upper + lower) and gravity."""
+    m = model_cfg
+    return dict(dt=dt, limits=(np.array(m.joint_lower), np.array(m.joint_upper)), mass=m.total_mass,
+                leg_length=m.upper_length + m.lower_length, g=abs(m.gravity))
+
+
 def batch_gait(contact, x, joints, power, steps, dt: float, limits, mass: float, leg_length: float,
                settle_s: float = SETTLE_S, margin: float = 0.05, g: float = G):
     """The gait of each episode of a batch, and their summary: per step t and env, ``contact``

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..config import DEFAULT_STANCE
 from . import gait as gait_mod
-from .anticipation import _step_alive
+from .anticipation import step_alive
 
 KEYS = ("freq", "duty", "hip_amp", "knee_amp")
 
@@ -90,12 +90,12 @@ def run(params: Dict[str, np.ndarray], seconds: float = 12.0, settle_s: float = 
     length = np.full(n, steps)
     fell = np.zeros(n, bool)
     for t in range(steps):
+        if not alive.any():
+            break
         tg = pattern_targets(t * dt, params["phases"], params["freq"], params["duty"], params["hip_amp"],
                              params["knee_amp"])
         a = np.clip(env.targets_to_action(tg), -1.0, 1.0).astype(np.float32)
-        if not alive.any():
-            break
-        _obs, _r, term, trunc, info = env.step(a) if alive.all() else _step_alive(env, a, alive)
+        _obs, _r, term, trunc, info = env.step(a) if alive.all() else step_alive(env, a, alive)
         st = env.state()
         contact.append(st["foot_contacts"].astype(bool) & alive[:, None])
         x.append(st["q"][:, 0].copy())
@@ -107,14 +107,12 @@ def run(params: Dict[str, np.ndarray], seconds: float = 12.0, settle_s: float = 
         alive &= ~ended
         if progress is not None:
             progress(t + 1, steps)
-    cfg = env.config.model
-    per, summary = gait_mod.batch_gait(np.array(contact), np.array(x), np.array(joints), np.array(power), length, dt,
-                                       limits=(np.array(cfg.joint_lower), np.array(cfg.joint_upper)),
-                                       mass=cfg.total_mass, leg_length=cfg.upper_length + cfg.lower_length,
-                                       settle_s=settle_s, g=abs(cfg.gravity))
+    ga = gait_mod.batch_gait_args(env.config.model, dt)
+    per, _summary = gait_mod.batch_gait(np.array(contact), np.array(x), np.array(joints), np.array(power), length,
+                                        settle_s=settle_s, **ga)
     env.close()
     return dict(fell=fell, steps=length, gait=per, seconds=seconds, settle_s=settle_s, policy_dt=dt,
-                mass=float(cfg.total_mass), leg_length=float(cfg.upper_length + cfg.lower_length))
+                mass=float(ga["mass"]), leg_length=float(ga["leg_length"]))
 
 
 def best_per_pattern(params: dict, result: dict, min_speed: float = 0.5) -> dict:

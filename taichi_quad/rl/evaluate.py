@@ -135,9 +135,9 @@ def _first_episodes(env, model, norm, obs, gen, threads):
     with torch_threads(threads):
         _run(env, model, norm, obs, gen, done, res)
     res["trace"] = {k: np.array(v) for k, v in res["trace"].items()}
-    m = env.config.model
-    res["gait_args"] = dict(dt=env.sim.config.step_dt, limits=(np.array(m.joint_lower), np.array(m.joint_upper)),
-                            mass=m.total_mass, leg_length=m.upper_length + m.lower_length, g=abs(m.gravity))
+    from ..analysis.gait import batch_gait_args
+
+    res["gait_args"] = batch_gait_args(env.config.model, env.sim.config.step_dt)
     return res, terrains
 
 
