@@ -72,6 +72,14 @@ def _add_point_terms(b0, b1, b2, f0, f1, Text, g):
     return b0 + g[0], b1 + g[1], b2 + g[2], f0 + g[0], f1 + g[1], Text + g[2]
 
 
+@ti.func
+def _contact_terms(on, F, r0, r1, r2):
+    """A contact's stored terms: its force (2) and the force's torques about the body centre,
+    hip and knee (offsets r0, r1, r2); zeros where the contact is off (``on`` false)."""
+    Fo = ti.Vector([ti.select(on, F[0], 0.0), ti.select(on, F[1], 0.0)])
+    return ti.Vector([Fo[0], Fo[1], cross(r0, Fo), cross(r1, Fo), cross(r2, Fo)])
+
+
 @ti.data_oriented
 class DiffSimulator:
     """``n_envs`` robots over a fixed horizon of ``n_substeps`` physics substeps, with gradients.
@@ -415,10 +423,7 @@ class DiffSimulator:
         F, a, sliding = dyn.contact_law(self.consts, p, v, d, n, self.anchor[s, e, c], self.was[s, e, c], mu)
         on = self.was[s + 1, e, c] != 0
         self.slip[s + 1, e, c] = ti.select(on, sliding, 0)
-        fx = ti.select(on, F[0], 0.0)
-        fy = ti.select(on, F[1], 0.0)
-        Fo = ti.Vector([fx, fy])
-        self.fgen[s, e, c] = ti.Vector([fx, fy, cross(r0, Fo), cross(r1, Fo), cross(r2, Fo)])
+        self.fgen[s, e, c] = _contact_terms(on, F, r0, r1, r2)
         self.anchor[s + 1, e, c] = ti.Vector([ti.select(on, a[0], 0.0), ti.select(on, a[1], 0.0)])
 
     # ------------------------------------------------------------------ forward kernels
@@ -548,8 +553,7 @@ class DiffSimulator:
             F, sa, sliding = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, self.friction[e])
             on = self.seg_on[s + 1, e, slot] != 0
             self.seg_slip[s + 1, e, slot] = ti.select(on, sliding, 0)
-            Fo = ti.Vector([ti.select(on, F[0], 0.0), ti.select(on, F[1], 0.0)])
-            self.fseg[s, e, slot] = ti.Vector([Fo[0], Fo[1], cross(r0, Fo), cross(r1, Fo), cross(r2, Fo)])
+            self.fseg[s, e, slot] = _contact_terms(on, F, r0, r1, r2)
             self.seg_anchor[s + 1, e, slot] = ti.select(on, sa, 0.0)
 
     @ti.kernel
