@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from taichi_quad.analysis.sweep_figure import read_summary, save
+from taichi_quad.analysis.sweep_figure import merge, read_summary, save
 
 
 def series(summary: dict, key: str):
@@ -58,38 +58,6 @@ def plot(summary: dict, out, command: str = "") -> Path:
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Success against difficulty, sweep {summary['sweep']} (rough courses solid, flat dashed)")
     return save(fig, out, summary, command or "python analysis/plot_levels.py")
-
-
-def merge(summaries: list) -> dict:
-    """One summary of the rows of several sweeps' summaries, keyed ``<sweep>/<experiment>``;
-    where an experiment stands in more than one, its label names its training length.  The
-    provenance fields join those of every sweep."""
-    if len(summaries) == 1:
-        return summaries[0]
-    count = {}
-    for s in summaries:
-        for name in s["rows"]:
-            count[name] = count.get(name, 0) + 1
-    rows = {}
-    for s in summaries:
-        for name, r in s["rows"].items():
-            r = dict(r)
-            steps = (r.get("global_step") or {}).get("mean")
-            if count[name] > 1 and steps:
-                r["label"] = f"{r['label']}, {steps / 1e6:.0f} M steps"
-            rows[f"{s['sweep']}/{name}"] = r
-
-    def joined(key):
-        out = []
-        for s in summaries:
-            for v in str(s.get(key, "")).split(", "):
-                if v and v not in out:
-                    out.append(v)
-        return ", ".join(out)
-
-    return dict(summaries[0], rows=rows, sweep=" + ".join(s["sweep"] for s in summaries), commit=joined("commit"),
-                machine=joined("machine"), date=max(s["date"] for s in summaries),
-                complete=all(s.get("complete", True) for s in summaries))
 
 
 def main(argv=None) -> int:

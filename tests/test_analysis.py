@@ -157,12 +157,9 @@ def test_plot_levels_draws_a_band_per_experiment(tmp_path):
     for t in grid[:3]:
         t.metrics["global_step"] = 16_000_000
     (tmp_path / "longer.json").write_text(json.dumps(summarise(grid[:3], "levels_longer")))
-    from importlib import util
+    from taichi_quad.analysis.sweep_figure import merge
 
-    spec = util.spec_from_file_location("plot_levels", ROOT / "analysis" / "plot_levels.py")
-    mod = util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    merged = mod.merge([json.loads((tmp_path / f).read_text()) for f in ("summary.json", "longer.json")])
+    merged = merge([json.loads((tmp_path / f).read_text()) for f in ("summary.json", "longer.json")])
     assert sorted(merged["rows"]) == ["levels_longer/vision_seeing", "levels_test/vision_blind",
                                       "levels_test/vision_seeing"]
     assert merged["rows"]["levels_longer/vision_seeing"]["label"].endswith(", 16 M steps")

@@ -1,6 +1,6 @@
 """What the sweep figures (``analysis/plot_levels.py``, ``plot_obstacles.py``, ``plot_gait_map.py``)
-share: reading a sweep's ``summary.json`` with a clear error, and the provenance footer and
-saving."""
+share: reading a sweep's ``summary.json`` with a clear error, merging several sweeps' summaries,
+and the provenance footer and saving."""
 import json
 from pathlib import Path
 
@@ -36,3 +36,35 @@ def save(fig, out, summary: dict, command: str) -> Path:
     fig.savefig(out, dpi=DPI)
     plt.close(fig)
     return out
+
+
+def merge(summaries: list) -> dict:
+    """One summary of the rows of several sweeps' summaries, keyed ``<sweep>/<experiment>``;
+    where an experiment stands in more than one, its label names its training length.  The
+    provenance fields join those of every sweep."""
+    if len(summaries) == 1:
+        return summaries[0]
+    count = {}
+    for s in summaries:
+        for name in s["rows"]:
+            count[name] = count.get(name, 0) + 1
+    rows = {}
+    for s in summaries:
+        for name, r in s["rows"].items():
+            r = dict(r)
+            steps = (r.get("global_step") or {}).get("mean")
+            if count[name] > 1 and steps:
+                r["label"] = f"{r['label']}, {steps / 1e6:.0f} M steps"
+            rows[f"{s['sweep']}/{name}"] = r
+
+    def joined(key):
+        out = []
+        for s in summaries:
+            for v in str(s.get(key, "")).split(", "):
+                if v and v not in out:
+                    out.append(v)
+        return ", ".join(out)
+
+    return dict(summaries[0], rows=rows, sweep=" + ".join(s["sweep"] for s in summaries), commit=joined("commit"),
+                machine=joined("machine"), date=max(s["date"] for s in summaries),
+                complete=all(s.get("complete", True) for s in summaries))
