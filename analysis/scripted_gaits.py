@@ -38,6 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=12.0)
     ap.add_argument("--settle", type=float, default=3.0, help="s left out at the start of every run")
     ap.add_argument("--min-speed", type=float, default=0.5, help="m/s: slower runs do not count as moving")
+    ap.add_argument("--fast", type=float, default=4.0, help="m/s: also report the cheapest held run at least this fast")
     ap.add_argument("--reference", default="experiments/vision_controls/hard_baseline.json",
                     help="an evaluation JSON whose d = 0 flat gait median is drawn for reference ('' for none)")
     ap.add_argument("--json", default="experiments/scripted_gaits/results.json")
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
             print(f"  step {t}/{steps} ({time.time() - t0:.0f} s)", flush=True)
 
     res = sc.run(params, seconds=args.seconds, settle_s=args.settle, progress=progress)
-    best = sc.best_per_pattern(params, res, min_speed=args.min_speed)
+    best = sc.best_per_pattern(params, res, min_speed=args.min_speed, fast=args.fast)
     command = "python analysis/scripted_gaits.py " + " ".join(sys.argv[1:] if argv is None else argv)
     ref = reference(args.reference)
     out = dict(command=command.strip(), commit=git_commit(), machine=machine(), date=time.strftime("%Y-%m-%d"),
@@ -75,9 +76,12 @@ def main(argv=None) -> int:
     Path(args.json).write_text(json.dumps(out, default=float) + "\n")
     draw(out, Path(args.out))
     for p, r in best.items():
-        b = r["best_held"] or {}
-        print(f"{p:18s} moving {r['moving']:3d}/{r['runs']}, held {r['named_as_forced']:3d}; cheapest held: "
-              + (f"CoT {b['cost_of_transport']:.2f} at {b['speed']:.2f} m/s (Fr {b['froude']:.2f})" if b else "none"))
+        line = f"{p:18s} moving {r['moving']:3d}/{r['runs']}, held {r['named_as_forced']:3d}"
+        for what, key in (("cheapest held", "best_held"), (f"at >= {args.fast:g} m/s", "best_held_fast")):
+            b = r[key]
+            line += f"; {what}: " + (f"CoT {b['cost_of_transport']:.2f} at {b['speed']:.2f} m/s (Fr {b['froude']:.2f})"
+                                     if b else "none")
+        print(line)
     print(f"wrote {args.json} and {args.out} ({time.time() - t0:.0f} s)")
     return 0
 

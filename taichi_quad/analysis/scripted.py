@@ -115,12 +115,13 @@ def run(params: Dict[str, np.ndarray], seconds: float = 12.0, settle_s: float = 
                 mass=float(ga["mass"]), leg_length=float(ga["leg_length"]))
 
 
-def best_per_pattern(params: dict, result: dict, min_speed: float = 0.5) -> dict:
+def best_per_pattern(params: dict, result: dict, min_speed: float = 0.5, fast: float = 4.0) -> dict:
     """For each pattern: how many of its runs stayed up and moved forward at >= ``min_speed``
     m/s (``moving``), how many the classifier named as the pattern forced
     (``named_as_forced``), and the run of lowest cost of transport among the moving ones
     (``best``) and among those that also held the pattern (``best_held``): its parameters,
-    speed, Froude number, cost of transport, stride CV, duty and the name it was given."""
+    speed, Froude number, cost of transport, stride CV, duty and the name it was given;
+    ``best_held_fast``: the same among the held runs at >= ``fast`` m/s."""
     out = {}
     for p in dict.fromkeys(params["pattern"].tolist()):
         idx = np.nonzero(params["pattern"] == p)[0]
@@ -139,5 +140,6 @@ def best_per_pattern(params: dict, result: dict, min_speed: float = 0.5) -> dict
                         duty_mean=g["duty_mean"])
 
         out[p] = dict(runs=int(len(idx)), moving=len(moving), named_as_forced=int(named), best=cheapest(moving),
-                      best_held=cheapest(held))
+                      best_held=cheapest(held),
+                      best_held_fast=cheapest([i for i in held if result["gait"][i]["speed"] >= fast]))
     return out
