@@ -70,6 +70,13 @@ EXPERIMENTS = {
     "vision_privileged_lidar": ("progress reward, privileged heights at the LiDAR's footprint, vision course",
                                 "--preset parallel --reward baseline --course vision "
                                 "--env-kw privileged=true,privileged_points=lidar --total-steps 8000000", None, None),
+    # the terrain as exact numbers (the next 4 obstacles' kind, edges and height, and the ground
+    # under the body) instead of heights at points: what a body-frame LiDAR sees continuously,
+    # without quantising an edge to the spacing of the points
+    "vision_privileged_obstacles": ("progress reward, privileged obstacle list, vision course",
+                                    "--preset parallel --reward baseline --course vision "
+                                    "--env-kw privileged=true,privileged_points=obstacles --total-steps 8000000",
+                                    None, None),
     "vision_noisy": ("progress reward, LiDAR with 1 % noise and 5 % dropout, vision course",
                      "--preset parallel --reward baseline --course vision --env-kw lidar_noise=0.01,lidar_dropout=0.05 "
                      "--total-steps 8000000", None, None),

@@ -227,6 +227,37 @@ def surface_heights(batch: TerrainBatch, x, rows=None) -> np.ndarray:
     return y
 
 
+def next_obstacles(batch: TerrainBatch, x_from, k: int, rows=None):
+    """The first ``k`` obstacles (boxes and gaps) of each of the ``rows`` (m indices, default
+    all) of ``batch`` that end beyond ``x_from`` ((m,) world x, m), in order of their near edge.
+    Returns ``(stump, x0, x1, top)``, each (m, k): True for a box, False for a gap; its near
+    and far edge; its top (a box's) or the surface just beyond its far edge (a gap's, where the
+    robot lands). Slots past the last obstacle hold ``x0 = x1 = top = inf`` (NumPy, vectorised)."""
+    if not (isinstance(k, int) and k >= 1):
+        raise ValueError(f"k: must be an integer >= 1, got {k!r}")
+    rows = np.arange(batch.n) if rows is None else np.asarray(rows)
+    x_from = np.asarray(x_from, dtype=np.float64).reshape(-1, 1)
+    mb, mg = batch.boxes.shape[1], batch.gaps.shape[1]
+    boxes, gaps = batch.boxes[rows], batch.gaps[rows]
+    x0 = np.concatenate([boxes[:, :, 0], gaps[:, :, 0]], axis=1)
+    x1 = np.concatenate([boxes[:, :, 1], gaps[:, :, 1]], axis=1)
+    landing = surface_heights(batch, gaps[:, :, 1] + 1e-3, rows)
+    top = np.concatenate([boxes[:, :, 3], landing], axis=1)
+    stump = np.concatenate([np.ones((len(rows), mb), bool), np.zeros((len(rows), mg), bool)], axis=1)
+    real = np.concatenate([np.arange(mb)[None, :] < batch.n_boxes[rows][:, None],
+                           np.arange(mg)[None, :] < batch.n_gaps[rows][:, None]], axis=1)
+    keep = real & (x1 > x_from)
+    x0, x1, top = (np.where(keep, a, np.inf) for a in (x0, x1, top))
+    if x0.shape[1] < k:  # fewer obstacle slots than asked for: pad
+        pad = k - x0.shape[1]
+        x0, x1, top = (np.pad(a, ((0, 0), (0, pad)), constant_values=np.inf) for a in (x0, x1, top))
+        stump = np.pad(stump, ((0, 0), (0, pad)))
+    order = np.argsort(x0, axis=1, kind="stable")[:, :k]
+    pick = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
+    x0, x1, top, stump = pick(x0), pick(x1), pick(top), pick(stump)
+    return stump & np.isfinite(x0), x0, x1, top
+
+
 def height_bounds(h, x0, dx, boxes, n_boxes, halfwidth):
     """For each sample i of each row, the highest solid point within x_i +- (halfwidth + dx):
     heightfield samples and box tops (gaps only remove material).  Shapes (n, n_samples)."""

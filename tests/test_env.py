@@ -525,6 +525,44 @@ def test_privileged_points_at_the_lidar_footprint():
     assert np.sum(ahead < 6.0) == 12  # as dense near the body as the LiDAR; "uniform" has 6 there
 
 
+
+def test_privileged_obstacles_are_the_next_obstacles_exactly():
+    from taichi_quad.envs.layout import PRIVILEGED_OBSTACLES, PRIVILEGED_UNDER
+    from taichi_quad.terrain import next_obstacles
+
+    cfg = tq.envs.EnvConfig(privileged=True, privileged_points="obstacles")
+    env = tq.QuadVecEnv(num_envs=2, config=cfg, autoreset=False)
+    env.reset(seed=0)
+    assert env.privileged_ahead is None
+    lc, half = cfg.lidar, 0.5 * cfg.model.body_length
+    q = env.state()["q"]
+    hind = q[0, 0] - half
+    # a gap that started behind the hind face and ends under the body, a 3 m box ahead, a gap
+    # beyond it, a box out of range: listed by near edge, the first one included
+    t = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Gap(hind - 3.0, hind + 2.0, -8.0),
+                                    tq.Box(hind + 14.0, hind + 17.0, -2.0, 3.0), tq.Gap(hind + 22.0, hind + 26.5, -8.0),
+                                    tq.Box(hind + 40.0, hind + 41.0, -2.0, 1.0)])
+    env.set_course(t, [0])
+    got = env.privileged_scan()[0]
+    y = q[0, 1]
+    want = [0, 0, 2 / 20, y / 20,  # the gap under the hind legs: near edge clipped to the hind face
+            1, 14 / 20, 17 / 20, (y - 3) / 20,
+            0, 22 / 20, 26.5 / 20, y / 20,
+            1, 1, 1, (y - 1) / 20]  # beyond the range: edges clipped to 1, but a stump
+    under_x = q[0, 0] + half * PRIVILEGED_UNDER - hind
+    want += [(y + 8) / 20 if u <= 2.0 else y / 20 for u in under_x]  # over the gap: its floor, 8 m down
+    assert got == pytest.approx(np.clip(want, 0, 1), abs=1e-5)
+    assert len(got) == lc.n_rays == 4 * PRIVILEGED_OBSTACLES + len(PRIVILEGED_UNDER)
+    # fewer obstacles than slots: the rest read (0, 1, 1, 1); the observation is what step returns
+    env.set_course(tq.Terrain.from_primitives([tq.Flat(0.0), tq.Box(hind + 12.0, hind + 13.0, -2.0, 2.0)]), [1])
+    obs, *_ = env.step(np.tile(env.stance_action, (2, 1)).astype(np.float32))
+    row = obs[1, OBS_LAYOUT["lidar"]]
+    assert row[4:16] == pytest.approx([0, 1, 1, 1] * 3) and row[0] == 1.0
+    assert row[1] == pytest.approx((12.0 - (env.state()["q"][1, 0] - half - hind)) / 20, abs=1e-5)
+    with pytest.raises(ValueError, match="k: must be"):
+        next_obstacles(env._terrain, np.zeros(2), 0)
+
+
 def test_noisy_lidar_adds_noise_and_dropout_and_refuses_bad_values():
     for bad in (dict(lidar_noise=-0.1), dict(lidar_dropout=1.0), dict(lidar_noise=float("nan")),
                 dict(lidar_noise=0.01, blind=True), dict(lidar_dropout=0.1, privileged=True)):

@@ -33,7 +33,9 @@ class EnvConfig:
     privileged: bool = False
     # where the privileged observation samples the height: "uniform", 1, 2, .. 20 m ahead of the
     # body's front face (PRIVILEGED_AHEAD); "lidar", where the LiDAR's rays meet level ground
-    # from the start stance (privileged_footprint): as dense near the body as the LiDAR
+    # from the start stance (privileged_footprint): as dense near the body as the LiDAR;
+    # "obstacles", no points but the terrain as exact numbers: the next 4 obstacles' kind, edges
+    # and height, and the ground under the body (QuadVecEnv.privileged_obstacles)
     privileged_points: str = "uniform"
     # a LiDAR with realistic errors (both 0: the exact reading): each ray's normalised distance
     # gets Gaussian noise of this standard deviation (1.0 = the full range), and each ray drops
@@ -62,8 +64,8 @@ class EnvConfig:
             raise ValueError(f"lidar_dropout: must be in [0, 1), got {self.lidar_dropout!r}")
         if (self.lidar_noise or self.lidar_dropout) and (self.blind or self.privileged):
             raise ValueError("lidar_noise / lidar_dropout: apply to the LiDAR reading, not to a blind or privileged one")
-        if self.privileged_points not in ("uniform", "lidar"):
-            raise ValueError(f"privileged_points: 'uniform' or 'lidar', got {self.privileged_points!r}")
+        if self.privileged_points not in ("uniform", "lidar", "obstacles"):
+            raise ValueError(f"privileged_points: 'uniform', 'lidar' or 'obstacles', got {self.privileged_points!r}")
         if self.blind and self.privileged:
             raise ValueError("blind and privileged: the observation's terrain part is either zeroed or privileged")
         if not isinstance(self.curriculum_levels, int) or self.curriculum_levels < 2:

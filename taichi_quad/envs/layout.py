@@ -62,6 +62,14 @@ def targets_to_action(targets, lower, upper) -> np.ndarray:
 PRIVILEGED_AHEAD = np.linspace(1.0, 20.0, 20)
 
 
+# EnvConfig(privileged_points="obstacles"): the LiDAR's 20 slots hold the next 4 obstacles that
+# end ahead of the body's hind face, 4 numbers each (stump 1 / gap 0; near and far edge from the
+# hind face; the base's height above the stump's top or a gap's landing), then the base's height
+# above the surface at 4 points under the body, at these fractions of its half length
+PRIVILEGED_OBSTACLES = 4
+PRIVILEGED_UNDER = np.array([-1.0, -1.0 / 3.0, 1.0 / 3.0, 1.0])
+
+
 def privileged_footprint(lidar, height: float) -> np.ndarray:
     """(n_rays,) m ahead of the LiDAR's origin where its rays, level body, meet flat ground
     ``height`` below the origin; a ray that reaches no ground within its range gives the

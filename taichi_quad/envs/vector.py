@@ -50,10 +50,10 @@ from gymnasium.vector.utils import batch_space
 
 from ..config import DEFAULT_STANCE, N_JOINTS, N_LEGS, N_Q
 from ..courses import CoursePool
-from ..terrain import Terrain, TerrainBatch, surface_heights
+from ..terrain import Terrain, TerrainBatch, next_obstacles, surface_heights
 from .config import EnvConfig, with_overrides
-from .layout import (OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, action_to_targets, obs_index, privileged_footprint,
-                     targets_to_action)
+from .layout import (OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, PRIVILEGED_OBSTACLES, PRIVILEGED_UNDER, action_to_targets,
+                     obs_index, privileged_footprint, targets_to_action)
 from .render import Renderer
 from .rewards import reward_terms, total
 
@@ -160,8 +160,11 @@ class QuadVecEnv(VectorEnv):
         self.joint_hi = np.array(cfg.model.joint_upper)
         self.stance = self.sim.model.stance_q(*DEFAULT_STANCE, height_above=0.01, x=cfg.start_x)
         # where a privileged observation samples the terrain, m ahead of the front face
-        self.privileged_ahead = (PRIVILEGED_AHEAD if cfg.privileged_points == "uniform" else
-                                 privileged_footprint(cfg.lidar, float(self.stance[1]) + cfg.lidar.origin[1]))
+        # (None for "obstacles", which samples no heights ahead)
+        self.privileged_ahead = {
+            "uniform": lambda: PRIVILEGED_AHEAD,
+            "lidar": lambda: privileged_footprint(cfg.lidar, float(self.stance[1]) + cfg.lidar.origin[1]),
+            "obstacles": lambda: None}[cfg.privileged_points]()
         self.blowup_count = 0
         self._renderer = Renderer(*render_size) if render_mode is not None else None
         self._render_size = tuple(render_size)
@@ -363,13 +366,34 @@ class QuadVecEnv(VectorEnv):
         """(m, 20) in [0, 1]: the height of the terrain's surface below the LiDAR's origin height
         at the points ``privileged_ahead`` ahead of the body's front face (``EnvConfig.
         privileged_points``), level in the world frame, divided by the LiDAR's range (what
-        ``EnvConfig.privileged`` observes)."""
+        ``EnvConfig.privileged`` observes); with ``privileged_points="obstacles"``, the
+        next obstacles instead (``privileged_obstacles``)."""
         ids = np.arange(self.num_envs)[rows]
         q = self._q[ids]
         lc = self.config.lidar
+        if self.privileged_ahead is None:
+            return self.privileged_obstacles(q, ids)
         x = q[:, :1] + lc.origin[0] + self.privileged_ahead[None, :]
         y = surface_heights(self._terrain, x, ids)
         return np.clip((q[:, 1:2] - y) / lc.max_range, 0.0, 1.0).astype(np.float32)
+
+    def privileged_obstacles(self, q, ids) -> np.ndarray:
+        """(m, 20) in [0, 1], the terrain as exact numbers (``EnvConfig(privileged_points=
+        "obstacles")``) for the envs ``ids`` in the states ``q`` (m, 11): for each of the next
+        ``PRIVILEGED_OBSTACLES`` obstacles that end ahead of the body's hind face, 1 for a stump
+        (0 for a gap), its near and far edge ahead of the hind face, and the base's height above
+        its top (a gap: above the ground it lands on); then the base's height above the surface
+        at ``PRIVILEGED_UNDER`` of the body's half length. Lengths are divided by the LiDAR's
+        range and clipped to [0, 1]; a slot with no obstacle reads 0, 1, 1, 1."""
+        lc, half = self.config.lidar, 0.5 * self.config.model.body_length
+        hind = q[:, 0] - half
+        stump, x0, x1, top = next_obstacles(self._terrain, hind, PRIVILEGED_OBSTACLES, ids)
+        scale = lambda d: np.clip(np.nan_to_num(d, posinf=lc.max_range) / lc.max_range, 0.0, 1.0)  # noqa: E731
+        per = np.stack([stump.astype(np.float64), scale(x0 - hind[:, None]), scale(x1 - hind[:, None]),
+                        scale(q[:, 1:2] - top)], axis=2)  # (m, k, 4)
+        per[~np.isfinite(x0)] = (0.0, 1.0, 1.0, 1.0)
+        under = surface_heights(self._terrain, q[:, :1] + half * PRIVILEGED_UNDER[None, :], ids)
+        return np.concatenate([per.reshape(len(ids), -1), scale(q[:, 1:2] - under)], axis=1).astype(np.float32)
 
     def step(self, actions):
         if not self._ready:
