@@ -684,22 +684,27 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def levels_markdown(summary: dict) -> list:
+def levels_markdown(summary: dict, terrains=("rough", "flat")) -> list:
     """The per-difficulty tables of a summary whose trials were evaluated at ``--eval-levels``
-    (success % / falls %, mean ± t half-width per level; rough courses, then flat), as lines; []
-    without levels."""
+    (success % / falls %, mean ± t half-width per level; one table per terrain of ``terrains``),
+    as lines; [] without levels.  A row's ``name`` key, where present, is what its code cell
+    shows (the rows of several sweeps, keyed apart)."""
     keys = sorted({d for r in summary["rows"].values() for d in (r.get("levels") or {})}, key=float)
     if not keys:
         return []
     lines = []
-    for terrain in ("rough", "flat"):
+    for terrain in terrains:
         lines += ["", f"Success against difficulty ({terrain} courses; success % / falls %):", "",
-                  "| experiment | seeds | " + " | ".join(f"d = {d}" for d in keys) + " |", "|---|---:|" + "---:|" * len(keys)]
+                  "| experiment | seeds | env steps | " + " | ".join(f"d = {d}" for d in keys) + " |",
+                  "|---|---:|---:|" + "---:|" * len(keys)]
         for name, r in summary["rows"].items():
             lv = r.get("levels") or {}
             cells = [f"{pct(lv[d][f'{terrain}_success_rate'])} / {pct(lv[d][f'{terrain}_fall_rate'])}" if d in lv else "-"
                      for d in keys]
-            lines.append(f"| {r['label']} (`{name}`) | {len(r['seeds'])}{status_note(r)} | " + " | ".join(cells) + " |")
+            gs = (r.get("global_step") or {}).get("mean")
+            steps = "-" if gs is None else f"{gs / 1e6:.0f} M"
+            lines.append(f"| {r['label']} (`{r.get('name', name)}`) | {len(r['seeds'])}{status_note(r)} | {steps} | "
+                         + " | ".join(cells) + " |")
     return lines
 
 

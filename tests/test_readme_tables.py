@@ -144,3 +144,19 @@ def test_level_and_obstacle_tables_come_from_a_sweep_with_levels(tmp_path):
         rt.update_text(text.replace('table="levels"', 'table="obstacles"'), root=tmp_path)
     with pytest.raises(ValueError, match="table= one of"):
         rt.update_text(text.replace('table="levels"', 'table="bars"'), root=tmp_path)
+    # two sweeps with a row of the same name: sweep:name keeps both apart, terrain= one table
+    t = _summary("vision_y", {"vision_seeing": [0.5, 0.6, 0.7]})
+    t["rows"]["vision_seeing"]["levels"] = {"0": {f"{g}_{k}": dict(mean=0.5, ci95=0.1, n=3) for g in ("rough", "flat")
+                                                  for k in ("success_rate", "fall_rate", "mean_speed")}}
+    (tmp_path / "vision_y").mkdir()
+    (tmp_path / "vision_y" / "summary.json").write_text(json.dumps(t))
+    both = ('<!-- sweep-table sweeps="vision_x vision_y" rows="vision_x:vision_seeing vision_y:vision_seeing" '
+            'table="levels" terrain="rough" -->\n<!-- /sweep-table -->\n')
+    out = rt.update_text(both, root=tmp_path)
+    assert "90.0 ± 5.0 / 90.0 ± 5.0" in out and "50.0 ± 10.0 / 50.0 ± 10.0 | - |" in out
+    assert "flat courses" not in out and "Sweeps `vision_x`" in out and "`vision_y`" in out
+    assert out.count("(`vision_seeing`)") == 2
+    with pytest.raises(KeyError, match="not among"):
+        rt.update_text(both.replace("vision_y:", "vision_z:"), root=tmp_path)
+    with pytest.raises(ValueError, match="terrain="):
+        rt.update_text(both.replace('table="levels" ', ""), root=tmp_path)
