@@ -101,6 +101,15 @@ class Layout:
         """Inside a kernel: the blocks of the flat ndarray argument ``arr`` as attributes."""
         return _View(arr, self)
 
+    def tape_view(self, arr) -> "_View":
+        """Inside a kernel: the blocks of the 3-D ndarray argument ``arr`` (steps, envs, width),
+        indexed ``[t, e, j]`` (``[t, e]`` for a block of one entry)."""
+        return _View(arr, self, tape=True)
+
+    def allocate_tape(self, steps: int, n: int, dtype, needs_grad: bool = False):
+        """A (steps, n, width) Taichi ndarray of zeros (with a gradient, if asked)."""
+        return ti.ndarray(dtype, (steps, n, self.width), needs_grad=needs_grad)
+
     def rows(self, arr):
         """The number of rows (envs) of the flat host array ``arr``."""
         return arr.shape[0] // self.width
@@ -112,10 +121,11 @@ class Layout:
 
 @ti.data_oriented
 class _View:
-    def __init__(self, arr, layout: Layout):
+    def __init__(self, arr, layout: Layout, tape: bool = False):
         self.arr = arr
+        block = _TapeBlock if tape else _Block
         for name, (start, count, width) in layout.blocks.items():
-            setattr(self, name, _Block(arr, start, count, width, layout.width, layout.kinds[name]))
+            setattr(self, name, block(arr, start, count, width, layout.width, layout.kinds[name]))
 
 
 @ti.data_oriented
@@ -149,6 +159,38 @@ class _Block:
     def put(self, e, j, v):
         for k in ti.static(range(self.width)):
             self.arr[e * self.row + self.start + self.width * j + k] = v[k]
+
+
+@ti.data_oriented
+class _TapeBlock:
+    """One block of a (steps, envs, width) array, indexed ``[t, e, j]`` (``[t, e]`` when it
+    has one entry)."""
+
+    def __init__(self, arr, start: int, count: int, width: int, row: int, kind: str = "f"):
+        self.arr = arr
+        self.start = start
+        self.count = count
+        self.width = width
+        self.kind = kind
+
+    def __getitem__(self, idx):
+        if len(idx) == 3:
+            t, e, j = idx
+        else:
+            (t, e), j = idx, 0
+        if self.width == 1:
+            ref = impl.subscript(None, self.arr, t, e, self.start + j)
+            return _IntRef(ref) if self.kind == "i" else ref
+        return self.get(t, e, j)
+
+    @ti.func
+    def get(self, t, e, j):
+        return ti.Vector([self.arr[t, e, self.start + self.width * j + k] for k in ti.static(range(self.width))])
+
+    @ti.func
+    def put(self, t, e, j, v):
+        for k in ti.static(range(self.width)):
+            self.arr[t, e, self.start + self.width * j + k] = v[k]
 
 
 class _IntRef(Expr):
