@@ -224,14 +224,32 @@ def test_bad_inputs_raise(setup):
     ds.set_params(kp=kp)
 
 
+def test_one_compile_serves_every_env_count_and_horizon(setup):
+    """DiffSimulators of other env counts and horizons, same configuration, run forward and
+    backward on the kernels the module's one compiled: no kernel gains a compiled instance."""
+    from taichi_quad.diff import DiffKernels
+
+    kernels = [v for v in vars(DiffKernels).values() if getattr(v, "_is_wrapped_kernel", False)]
+    count = lambda: [len(k._primal.compiled_kernels) + len(k._adjoint.compiled_kernels) for k in kernels]  # noqa: E731
+    before = count()
+    assert sum(before) >= 5  # the module's rollout compiled the forward and backward kernels
+    for n, T in ((1, 10), (3, 30)):
+        ds = tq.DiffSimulator(n, T, config=setup["cfg"])
+        assert ds.kernels is setup["ds"].kernels
+        q0 = np.tile(setup["q0"][:1], (n, 1))
+        out = ds.forward(q0)
+        g = ds.backward(np.ones_like(out["q"]))
+        assert out["q"].shape == (T + 1, n, 11) and np.all(np.isfinite(g["q0"]))
+    assert count() == before
+
+
 @pytest.mark.parametrize("n_envs", [1, 2])
 def test_every_env_gets_its_gradient_at_other_env_counts(f64, n_envs):
     """Robots in flight, a loss on the final state: every env's q0, qd0 and mass gradients
     agree with finite differences (with 2 envs, env 1's gradient was once all zero: Taichi's
     reverse mode of a serialised env loop).  With the module's 5 envs this covers 1, 2 and 5."""
-    # robots in flight touch nothing: without the segment contacts' kernels, each of these
-    # DiffSimulators compiles less (fields compile per instance)
-    ds = tq.DiffSimulator(n_envs, 20, config=tq.ModelConfig(segment_contacts=False))
+    # the module's configuration: these reuse its compiled kernels (one set per configuration)
+    ds = tq.DiffSimulator(n_envs, 20)
     m = ds.sim.model
     rng = np.random.default_rng(n_envs)
     q0 = np.stack([m.stance_q(*DEFAULT_STANCE, height_above=1.0 + 0.2 * e, x=2.0 + 3 * e) for e in range(n_envs)])
