@@ -20,8 +20,10 @@ stage (forward)     computes                                adjoint
 ``_f_project``      positions, momentum-consistent base     Taichi autodiff (``_k_project``)
 ==================  ======================================  ==============================
 
-The forward pass is one launch (``_k_rollout``: every substep of every env).  The backward
-pass is three or four launches per substep: ``_k_project``'s autodiff, the hand-written
+The forward pass is one launch per substep (``_k_substep``: each stage a loop of its own, so
+that LLVM compiles them as the separate functions they were; one loop over the whole rollout
+ran faster but took 3x as long to compile).  The backward pass is three or four launches per
+substep: ``_k_project``'s autodiff, the hand-written
 adjoints (``_k_adjoint_solve``), and the autodiff of ``_k_contacts_forces`` (the contact
 forces, Q and mw), then ``_k_pd``'s at a PD tick.  The hand-written adjoints produce dL/dM as a
 matrix W; ``_f_mass_matrix`` (mw = sum(W * M(q, mass))) maps it onto q and the body mass through
@@ -626,32 +628,33 @@ class DiffKernels:
 
     # ------------------------------------------------------------------ fused launches
     @ti.kernel
-    def _k_rollout(self, n_steps: ti.i32, ta: ND, nA: ND, nR: ND, nP: ND, nX: ND):
-        """The whole forward pass in one launch: for each env (in parallel), every substep's
-        stages in the order of the per-stage kernels (each stage's arithmetic is theirs)."""
+    def _k_substep(self, s: ti.i32, tick: ti.i32, pd: ti.i32, ta: ND, nA: ND, nR: ND, nP: ND, nX: ND):
+        """One substep's forward stages in one launch (``pd``: 1 at a PD tick), each a loop of
+        its own, as the per-stage kernels would run them (each stage's arithmetic is theirs)."""
         S = ti.static([self._views(nA, nR, nP, nX)])[0]
         T = ti.static([self.terrain.view(ta)])[0]
-        ti.loop_config(serialize=self.serial)
-        for e in range(nA.shape[1]):
-            for s in range(n_steps):
-                tick = s // self.substeps
-                if s % self.substeps == 0:
-                    self._f_pd(S, T, s, tick, e)
-                for c in range(self.n_cp):
-                    self._f_geom(S, T, s, tick, e, c)
-                for c in range(N_LEGS * self.n_lp):
-                    self._f_contact_legs(S, T, s, tick, e, c)
-                for b in range(self.n_bp):
-                    self._f_contact_body(S, T, s, tick, e, b)
-                if ti.static(self.consts.segment_contacts):
-                    for slot in range(2 * N_LEGS):
-                        self._f_seg_geom(S, T, s, tick, e, slot)
-                    for slot in range(2 * N_LEGS):
-                        self._f_contact_segments(S, T, s, tick, e, slot)
-                self._f_forces(S, T, s, tick, e)
-                self._f_free(S, T, s, tick, e)
-                self._f_limits(S, T, s, tick, e)
-                self._f_project(S, T, s, tick, e)
+        N = nA.shape[1]
+        for e in range(N * pd):
+            self._f_pd(S, T, s, tick, e)
+        for e, c in ti.ndrange(N, self.n_cp):
+            self._f_geom(S, T, s, tick, e, c)
+        for e, c in ti.ndrange(N, N_LEGS * self.n_lp):
+            self._f_contact_legs(S, T, s, tick, e, c)
+        for e, b in ti.ndrange(N, self.n_bp):
+            self._f_contact_body(S, T, s, tick, e, b)
+        if ti.static(self.consts.segment_contacts):
+            for e, slot in ti.ndrange(N, 2 * N_LEGS):
+                self._f_seg_geom(S, T, s, tick, e, slot)
+            for e, slot in ti.ndrange(N, 2 * N_LEGS):
+                self._f_contact_segments(S, T, s, tick, e, slot)
+        for e in range(N):
+            self._f_forces(S, T, s, tick, e)
+        for e in range(N):
+            self._f_free(S, T, s, tick, e)
+        for e in range(N):
+            self._f_limits(S, T, s, tick, e)
+        for e in range(N):
+            self._f_project(S, T, s, tick, e)
 
     @ti.kernel
     def _k_contacts_forces(self, s: ti.i32, tick: ti.i32, ta: ND, nA: ND, nR: ND, nP: ND, nX: ND):
@@ -810,7 +813,9 @@ class DiffSimulator:
         x = X.to_numpy()
         x[0, :, SCRATCH_LAYOUT.columns("body_force")] = self.sim.body_forces
         X.from_numpy(x)
-        K._k_rollout(self.T, self.sim.terrain.data, A, R, P, X)
+        ta = self.sim.terrain.data
+        for s in range(self.T):
+            K._k_substep(s, s // self.substeps, int(s % self.substeps == 0), ta, A, R, P, X)
         rows, rec = A.to_numpy(), R.to_numpy()
         lay, rl = K.tape, K.record
         q = np.ascontiguousarray(rows[:, :, lay.columns("q")])
