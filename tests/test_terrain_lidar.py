@@ -85,6 +85,25 @@ def test_course_generator_layout():
     assert not np.allclose(again.heights, batch.heights)
 
 
+def test_next_obstacles_in_order_padded_and_past_ones_dropped():
+    from taichi_quad.terrain import next_obstacles
+
+    a = tq.Terrain.from_primitives([tq.Flat(0.0), tq.Box(20.0, 22.0, -1.0, 2.5), tq.Gap(10.0, 14.0, -6.0)])
+    b = tq.Terrain.from_primitives([tq.Flat(0.5), tq.Gap(3.0, 4.0, -6.0)])
+    batch = tq.TerrainBatch.stack([a, b])  # capacities of 1 box and 1 gap: fewer slots than asked for
+    stump, x0, x1, top = next_obstacles(batch, np.array([5.0, 5.0]), 3)
+    assert stump.shape == (2, 3)
+    # env 0: the gap first (by its near edge), landing on the ground beyond it; then the box
+    assert stump[0].tolist() == [False, True, False]
+    assert x0[0, :2].tolist() == [10.0, 20.0] and x1[0, :2].tolist() == [14.0, 22.0]
+    assert top[0, :2].tolist() == pytest.approx([0.0, 2.5])
+    # env 1: its gap ended before x = 5, so nothing is ahead
+    assert np.all(np.isinf(x0[1])) and not stump[1].any()
+    # an obstacle that began behind x_from but ends beyond it is still listed
+    stump, x0, x1, _top = next_obstacles(batch, np.array([12.0, 3.5]), 1, rows=[0, 1])
+    assert (x0[:, 0].tolist(), x1[:, 0].tolist()) == ([10.0, 3.0], [14.0, 4.0])
+
+
 def test_height_bound_is_an_upper_bound():
     rng = np.random.default_rng(5)
     batch = tq.generate_courses(4, rng, tq.CourseConfig())
