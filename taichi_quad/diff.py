@@ -161,7 +161,7 @@ class DiffKernels:
         self.serial = serial
         # Kernels that Taichi differentiates never run their env loop serially: with
         # ``loop_config(serialize=True)``, Taichi 1.7's reverse mode gave env 1 of 2 a zero
-        # gradient in _k_project and a wrong one in _k_mass_matrix (tests/test_diff.py
+        # gradient in the projection and a wrong one in the mass-matrix map (tests/test_diff.py
         # checks every env at several n_envs); the hand-written adjoints may run serially.
         self.serial_ad = False
         self.n_cp = consts.n_contact_points
@@ -194,8 +194,7 @@ class DiffKernels:
         return ti.Vector([T[j, 0], T[j, 1]])
 
     @ti.kernel
-    def _init(self, q0: ND, qd0: ND, tg: ND, nA: ND,
-              nR: ND):
+    def _init(self, q0: ND, qd0: ND, tg: ND, nA: ND, nR: ND):
         S = ti.static([self._views(nA, nR)])[0]
         for e in range(nA.shape[1]):
             for i in range(N_Q):
