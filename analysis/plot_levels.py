@@ -56,7 +56,9 @@ def plot(summary: dict, out, command: str = "") -> Path:
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"Success against difficulty, sweep {summary['sweep']} (rough courses solid, flat dashed)")
+    sweeps = summary["sweep"].split(" + ")
+    which = f"sweep {sweeps[0]}" if len(sweeps) == 1 else f"{len(sweeps)} sweeps (named below)"
+    fig.suptitle(f"Success against difficulty, {which} (rough courses solid, flat dashed)")
     return save(fig, out, summary, command or "python analysis/plot_levels.py")
 
 
