@@ -730,9 +730,6 @@ class DiffSimulator:
         self.np_float = self.sim.np_float
         self.serial = self.sim.serial
         self.consts = self.sim.consts  # the stages' compile-time constants (taichi_quad.dynamics)
-        self.n_cp = self.consts.n_contact_points
-        self.n_lp = self.consts.n_leg_points
-        self.n_bp = self.consts.n_body_points
         self.legs_mass = float(N_LEGS * (cfg.upper_mass + cfg.lower_mass))
         self.ib_per_kg = float(self.sim.model.body_inertia / cfg.body_mass)
         sim = self.sim
