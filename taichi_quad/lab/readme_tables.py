@@ -139,7 +139,8 @@ def render_levels(sweeps, names=None, root=SWEEPS, table="levels", terrain=None)
     with ``--eval-levels``."""
     from taichi_quad.sweep import levels_markdown, obstacles_markdown
 
-    merged = load(sweeps, root)
+    per = {sw: load([sw], root) for sw in sweeps}  # each summary read once
+    merged = {k: v for sw in sweeps for k, v in per[sw].items()}  # a later sweep's row replaces, as load's
     names = list(merged) if not names else list(names)
     picked, used = {}, []
     for n in names:
@@ -147,10 +148,9 @@ def render_levels(sweeps, names=None, root=SWEEPS, table="levels", terrain=None)
         if sweep:
             if sweep not in sweeps:
                 raise KeyError(f"row {n!r}: sweep {sweep!r} is not among the marker's sweeps {list(sweeps)}")
-            own = load([sweep], root)
-            if name not in own:
+            if name not in per[sweep]:
                 raise KeyError(f"rows [{n!r}] are not in sweep {sweep!r}")
-            r, s = own[name]
+            r, s = per[sweep][name]
         elif n in merged:
             r, s = merged[n]
         else:
