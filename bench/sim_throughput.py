@@ -8,10 +8,10 @@ onto a fresh random course (from a CoursePool) in the standing pose.  Timing sta
 counts, and, in the same run, gymnasium's BipedalWalker-v3 (Box2D, the engine the paper
 modified) stepping one env with random actions.
 
-    python bench/sim_throughput.py [--arch cpu|gpu] [--envs 1 64 512 4096] [--substeps S] [--out FILE]
+    python bench/sim_throughput.py [--arch cpu|gpu] [--envs 1 64 512 4096] [--substeps S] [--contacts implicit] [--out FILE]
 
 ``--substeps`` sets ``ModelConfig.substeps`` (physics substeps per 10 ms PD tick; default: the
-config's).
+config's), ``--contacts`` its ``contact_integrator``.
 
 Writes JSON (default bench/results/sim_throughput_<arch>.json) and prints a Markdown table.
 """
@@ -71,16 +71,23 @@ def main():
     ap.add_argument("--lidar-envs", type=int, default=4096)
     ap.add_argument("--seconds", type=float, default=4.0, help="measuring time per env count")
     ap.add_argument("--substeps", type=int, default=None, help="physics substeps per PD tick (default: the config's)")
+    ap.add_argument("--contacts", default="explicit", choices=["explicit", "implicit"],
+                    help="the contact integrator (ModelConfig.contact_integrator)")
+    ap.add_argument("--skip-extras", action="store_true", help="the simulator rows only (no LiDAR, no BipedalWalker)")
     args = ap.parse_args()
+    kw = dict(contact_integrator=args.contacts)
+    if args.substeps is not None:
+        kw["substeps"] = args.substeps
     try:
-        cfg = tq.ModelConfig() if args.substeps is None else tq.ModelConfig(substeps=args.substeps)
+        cfg = tq.ModelConfig(**kw)
     except ValueError as exc:
-        ap.error(f"--substeps: {exc}")
+        ap.error(f"--substeps / --contacts: {exc}")
     res = bench_start(args)
     rng = np.random.default_rng(0)
     res["config"] = (f"dt {cfg.dt * 1e3:.3g} ms, PD {1 / cfg.pd_dt:.0f} Hz, policy {1 / cfg.step_dt:.0f} Hz "
-                     f"({cfg.ticks_per_step * cfg.substeps} substeps/step), 20 LiDAR rays, float32")
+                     f"({cfg.ticks_per_step * cfg.substeps} substeps/step), {cfg.contact_integrator} contacts, 20 LiDAR rays, float32")
     res["substeps"] = cfg.substeps
+    res["contacts"] = cfg.contact_integrator
     res["sim"] = []
     for n in args.envs:
         r = bench_sim(n, args.seconds, rng, cfg=cfg)
@@ -88,11 +95,11 @@ def main():
         print(f"N={n:6d}: {r['policy_steps_per_s']:10.0f} policy steps/s ({r['substeps_per_s'] / 1e6:.2f} M substeps/s), "
               f"physics only {r['physics_only_policy_steps_per_s']:.0f}, resets/step {r['reset_fraction_per_step']:.4f}",
               flush=True)
-    res["lidar"] = bench_lidar(args.lidar_envs, args.rays, rng, reps=20)
+    res["lidar"] = [] if args.skip_extras else bench_lidar(args.lidar_envs, args.rays, rng, reps=20)
     for r in res["lidar"]:
         print(f"LiDAR N={r['n_envs']} rays={r['n_rays']}: {r['scans_per_s']:.0f} scans/s, {r['rays_per_s'] / 1e6:.2f} M rays/s",
               flush=True)
-    res["bipedal_walker"] = bench_bipedal(args.seconds)
+    res["bipedal_walker"] = {} if args.skip_extras else bench_bipedal(args.seconds)
     print("BipedalWalker-v3 (Box2D, 1 env):", res["bipedal_walker"])
     out = write_json(args.out.replace("<arch>", args.arch), res)
     print(f"\nwrote {out}\n")

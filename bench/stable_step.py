@@ -3,6 +3,7 @@ per 10 ms PD tick) and MuJoCo (``bench/mujoco_rollout.py``'s model of the same r
 time step), each against its own finest step.
 
     python bench/stable_step.py [--substeps 10 8 6 5 4 3 2] [--mj-dt 0.001 0.002 0.004 0.005 0.008 0.01 0.02]
+    python bench/stable_step.py --contacts explicit implicit --substeps 10 2 1 --mj-dt --flight
 
 Three checks per engine and step, the same for both (``--envs`` robots each):
 
@@ -15,7 +16,12 @@ Three checks per engine and step, the same for both (``--envs`` robots each):
 A step *keeps the fidelity* when every state stays finite, no body ends below the ground, and
 the stand and drop heights are within ``--tol`` (default 1 cm) of that engine's finest step.
 Our config refuses steps its stability check rejects (``ModelConfig``: omega dt <= 1 for the
-contact spring on the 0.24 kg foot); those rows say so.  Writes JSON (default
+contact spring on the 0.24 kg foot); those rows say so.  ``--contacts`` runs our rows with each
+contact integrator named (``ModelConfig.contact_integrator``; the implicit one has no such
+bound), all judged against the explicit integrator at the finest step.  ``--flight`` adds a
+check of what contacts do not touch (the same for both integrators): limp robots with random
+joint speeds tumbling 0.5 s in the air, the largest |q| error against the same robots at 100
+substeps (0.1 ms).  Writes JSON (default
 bench/results/stable_step.json) and prints a Markdown table.
 """
 import numpy as np
@@ -26,12 +32,31 @@ from taichi_quad.provenance import bench_parser, bench_start, write_json
 STAND_S, DROP_S, RANDOM_S = 3.0, 3.0, 5.0
 
 
-def ours(substeps: int, n: int, seed: int) -> dict:
+FLIGHT_S, FLIGHT_REF_SUBSTEPS = 0.5, 100
+
+
+def flight(substeps: int, n: int, seed: int) -> np.ndarray:
+    """The final q of ``n`` limp robots (no PD, no limits) tumbling FLIGHT_S in the air from
+    random joint speeds, at ``substeps`` per PD tick."""
+    import taichi_quad as tq
+    from taichi_quad.model import Model
+
+    cfg = ModelConfig(substeps=substeps, kp=0.0, kd=0.0, joint_limits=False, speed_limits=False)
+    rng = np.random.default_rng(seed)
+    q = np.tile(Model.from_config(cfg).stance_q(*DEFAULT_STANCE, height_above=100.0), (n, 1))
+    qd = rng.uniform(-2.0, 2.0, (n, q.shape[1]))
+    sim = tq.Simulator(n, cfg)
+    sim.set_state(q, qd)
+    sim.step(n_ticks=int(round(FLIGHT_S / cfg.pd_dt)))
+    return sim.get_state()[0]
+
+
+def ours(substeps: int, n: int, seed: int, contacts: str = "explicit") -> dict:
     import taichi_quad as tq
     from taichi_quad.model import Model
 
     try:
-        cfg = ModelConfig(substeps=substeps)
+        cfg = ModelConfig(substeps=substeps, contact_integrator=contacts)
     except ValueError as exc:
         return dict(refused=str(exc).split(":")[0] + ": " + str(exc).split(";")[0].split(": ", 1)[-1])
     m = Model.from_config(cfg)
@@ -95,8 +120,10 @@ def mujoco_engine(dt: float, n: int, seed: int, integrator: str) -> dict:
 
 
 def judge(rows: list, tol: float) -> None:
-    """Mark each row ``keeps`` (the fidelity above) against the engine's finest step run."""
-    ref = next((r for r in sorted(rows, key=lambda r: r.get("dt", np.inf)) if "refused" not in r), None)
+    """Mark each row ``keeps`` (the fidelity above) against the engine's finest step run (ours:
+    with explicit contacts, where there is such a row)."""
+    ref = next((r for r in sorted(rows, key=lambda r: (r.get("dt", np.inf), r.get("contacts", "explicit") != "explicit"))
+                if "refused" not in r), None)
     for r in rows:
         if "refused" in r or ref is None:
             r["keeps"] = False
@@ -110,28 +137,40 @@ def judge(rows: list, tol: float) -> None:
 def main():
     ap = bench_parser(__doc__, "bench/results/stable_step.json")
     ap.add_argument("--substeps", type=int, nargs="+", default=[10, 8, 6, 5, 4, 3, 2])
-    ap.add_argument("--mj-dt", type=float, nargs="+", default=[0.001, 0.002, 0.004, 0.005, 0.008, 0.01, 0.02])
-    ap.add_argument("--integrator", default="implicitfast", choices=["Euler", "implicit", "implicitfast", "RK4"])
+    ap.add_argument("--mj-dt", type=float, nargs="*", default=[0.001, 0.002, 0.004, 0.005, 0.008, 0.01, 0.02])
+    ap.add_argument("--integrator", default="implicitfast", choices=["Euler", "implicit", "implicitfast", "RK4"],
+                    help="MuJoCo's integrator")
+    ap.add_argument("--contacts", nargs="+", default=["explicit"], choices=["explicit", "implicit"],
+                    help="our contact integrators (ModelConfig.contact_integrator) to run at each substep count")
+    ap.add_argument("--flight", action="store_true", help="also the passive-flight error at each substep count")
     ap.add_argument("--envs", type=int, default=32, help="robots in the random-target check")
     ap.add_argument("--tol", type=float, default=0.01, help="m: allowed stand / drop height error against the finest step")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     res = bench_start(args, fp64=True)
     res.update(tol=args.tol, envs=args.envs, integrator=args.integrator, ours=[], mujoco=[])
+    ref = flight(FLIGHT_REF_SUBSTEPS, args.envs, args.seed) if args.flight else None
     for s in args.substeps:
-        r = dict(substeps=s, **ours(s, args.envs, args.seed))
-        res["ours"].append(r)
-        print(f"ours, {s} substeps: {r}", flush=True)
+        fl = {}
+        if args.flight:
+            fl = dict(flight_error=float(np.abs(flight(s, args.envs, args.seed) - ref).max()))
+            print(f"ours, {s} substeps: flight error {fl['flight_error']:.3g}", flush=True)
+        for c in args.contacts:
+            r = dict(substeps=s, contacts=c, **fl, **ours(s, args.envs, args.seed, c))
+            res["ours"].append(r)
+            print(f"ours, {s} substeps, {c} contacts: {r}", flush=True)
+    res["mujoco_version"] = None
     try:
         import mujoco
+    except ImportError:
+        mujoco = None
+        print("MuJoCo not installed (pip install mujoco): its rows are left out")
+    if mujoco is not None and args.mj_dt:
         res["mujoco_version"] = mujoco.__version__
         for dt in args.mj_dt:
             r = mujoco_engine(dt, args.envs, args.seed, args.integrator)
             res["mujoco"].append(r)
             print(f"MuJoCo, dt {dt * 1e3:g} ms: {r}", flush=True)
-    except ImportError:
-        res["mujoco_version"] = None
-        print("MuJoCo not installed (pip install mujoco): its rows are left out")
     for rows in (res["ours"], res["mujoco"]):
         judge(rows, args.tol)
     for name, rows in (("ours", res["ours"]), ("mujoco", res["mujoco"])):
@@ -139,16 +178,18 @@ def main():
         res[f"{name}_largest_dt"] = max(kept) if kept else None
     out = write_json(args.out, res)
     print(f"\nwrote {out}; machine {res['machine']}, commit {res['commit']}\n")
-    print("| engine | step (ms) | stand height (m) | drop height (m) | drop lowest (m) | random: finite, below ground | keeps the fidelity |")
-    print("|---|---:|---:|---:|---:|---|---|")
+    print("| engine | step (ms) | stand height (m) | drop height (m) | drop lowest (m) | random: finite, below ground | "
+          "flight error | keeps the fidelity |")
+    print("|---|---:|---:|---:|---:|---|---:|---|")
     for name, rows in (("ours", res["ours"]), ("MuJoCo", res["mujoco"])):
         for r in rows:
+            label = f"{name} ({r['substeps']} substeps, {r['contacts']} contacts)" if "substeps" in r else name
             if "refused" in r:
-                print(f"| {name} ({r['substeps']} substeps) | - | refused: {r['refused']} | | | | no |")
+                print(f"| {label} | - | refused: {r['refused']} | | | | | no |")
                 continue
-            label = f"{name} ({r['substeps']} substeps)" if "substeps" in r else name
+            fl = f"{r['flight_error']:.2g}" if "flight_error" in r else "-"
             print(f"| {label} | {r['dt'] * 1e3:g} | {r['stand']['height']:.4f} | {r['drop']['height']:.4f} | "
-                  f"{r['drop']['lowest']:.3f} | {r['random']['finite']}, {r['random']['below_ground']} | "
+                  f"{r['drop']['lowest']:.3f} | {r['random']['finite']}, {r['random']['below_ground']} | {fl} | "
                   f"{'yes' if r['keeps'] else 'no'} |")
     print(f"\nlargest step that keeps the fidelity: ours {res['ours_largest_dt']}, MuJoCo {res['mujoco_largest_dt']} s")
 

@@ -42,6 +42,7 @@ DEFAULT_STANCE = (0.3, -0.6)
 # Paper values (docs/paper.md), kept here so a preset can always go back to them.
 PAPER_KP = 100.0  # Nm/rad, all joints
 PAPER_KD = (2.0, 1.0)  # Nms/rad, (hip, knee)
+CONTACT_INTEGRATORS = ("explicit", "implicit")
 
 
 def _per_joint(value, name: str) -> Tuple[float, ...]:
@@ -121,6 +122,14 @@ class ModelConfig:
     pd_dt: float = 0.01  # s, one PD tick (100 Hz); torque is held over a tick
     substeps: int = 10  # physics substeps per PD tick -> dt = pd_dt / substeps
     ticks_per_step: int = 4  # PD ticks per policy step (25 Hz policy)
+    # "explicit": the contact spring-dampers act with the force at the substep's start (every
+    # shipped policy trained so); "implicit": their stiffness and damping (normal, and tangential
+    # while sticking) enter the substep's mass matrix, linearised, as MuJoCo's implicitfast does
+    # for damping, so the substep is no longer bounded by the spring on the 0.06 kg foot
+    contact_integrator: str = "explicit"
+    # implicit only: where in the substep the linearised contact force is taken (0.5: its middle;
+    # 1: its end, backward Euler, twice the numerical damping); stable at any dt for both
+    contact_theta: float = 0.5
 
     # --- contact points ---
     body_points_per_edge: int = 5  # points on the bottom and top face each, corners included
@@ -199,19 +208,26 @@ class ModelConfig:
                 )
         if self.speed_limits and any(v <= 0 for v in self.joint_speed_limit):
             raise ValueError("joint_speed_limit: must be > 0 for every joint when speed_limits is on")
+        if self.contact_integrator not in CONTACT_INTEGRATORS:
+            raise ValueError(f"contact_integrator: expected one of {CONTACT_INTEGRATORS}, got {self.contact_integrator!r}")
+        if not (isinstance(self.contact_theta, (int, float)) and 0.5 <= self.contact_theta <= 1.0):
+            raise ValueError(f"contact_theta: must be in [0.5, 1] (stable at any dt), got {self.contact_theta!r}")
         if abs(self.hip_x) > self.body_length / 2 or abs(self.hip_y) > self.body_height / 2:
             raise ValueError("hip_x/hip_y: the hip point must lie on or inside the body box")
         # Explicit penalty contacts are stable only while the stiffest spring on the lightest
         # link resolves in time: omega * dt < 2 for symplectic Euler; we ask for a 2x margin.
+        # (the implicit integrator has no such bound: it is stable at any dt; the fidelity it
+        # keeps at a long dt is measured by bench/stable_step.py)
         omega = math.sqrt(max(self.contact_stiffness, self.friction_stiffness) / self.tip_mass)
-        if omega * self.dt > 1.0:
+        explicit = self.contact_integrator == "explicit"
+        if explicit and omega * self.dt > 1.0:
             raise ValueError(
                 f"dt: {self.dt:.3g} s (pd_dt / substeps) is too long for contact_stiffness "
                 f"{self.contact_stiffness:g} N/m on a {self.tip_mass:.3g} kg foot: need "
                 f"dt <= {1.0 / omega:.3g} s (omega * dt <= 1); raise substeps or soften contacts"
             )
         damp = max(self.contact_damping, self.friction_damping) * self.dt / self.tip_mass
-        if damp > 1.0:
+        if explicit and damp > 1.0:
             raise ValueError(
                 f"contact_damping/friction_damping: c * dt / m_tip = {damp:.3g} > 1 is unstable "
                 f"with explicit damping at dt = {self.dt:.3g} s"

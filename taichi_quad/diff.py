@@ -719,6 +719,9 @@ class DiffSimulator:
                              f"over a PD tick), got {n_substeps}")
         if cfg.fixed_base:
             raise ValueError("config.fixed_base: the differentiable path supports free-base robots only")
+        if cfg.contact_integrator != "explicit":
+            raise ValueError(f"config.contact_integrator = {cfg.contact_integrator!r}: the differentiable path "
+                             "integrates contacts explicitly only (its adjoints are of that substep)")
         self.sim = Simulator(n_envs, cfg, terrain=terrain, terrain_samples=terrain_samples, max_boxes=max_boxes,
                              max_gaps=max_gaps)
         self.config = cfg

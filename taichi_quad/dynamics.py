@@ -22,6 +22,7 @@ The stages in the order a substep runs them::
     pd_torque(P, j, ...)                   PD torque of joint j (once per PD tick)
     base_forces, link_force, contact points, contact_law   generalised forces Q
     free_velocity(P, qd, A, B, D, Qb, Qj)  qd + dt M^-1 Q and the momentum
+      (implicit contacts: implicit_contact_blocks per contact, implicit_velocity, implicit_external)
     limit_sweeps(P, q, vel, B, Sinv, Dinv) joint speed and position limits as impulses
     project(P, q, qd, vel, pb, Fext, Text, mtot, Ib)   positions, momentum-consistent base
 
@@ -82,6 +83,8 @@ class Constants:
     segment_radius: float
     body_outline: bool
     body_half: Tuple[float, float]  # half length, half height
+    implicit_contacts: bool = False  # ModelConfig.contact_integrator == "implicit"
+    contact_theta: float = 1.0
 
     @classmethod
     def from_model(cls, model: Model) -> "Constants":
@@ -100,6 +103,8 @@ class Constants:
             body_friction=cfg.body_friction, n_leg_points=model.n_leg_points, n_body_points=model.n_body_points,
             segment_contacts=bool(cfg.segment_contacts), segment_radius=float(cfg.segment_radius),
             body_outline=bool(cfg.body_outline), body_half=(0.5 * cfg.body_length, 0.5 * cfg.body_height),
+            implicit_contacts=cfg.contact_integrator == "implicit",
+            contact_theta=float(cfg.contact_theta) if cfg.contact_integrator == "implicit" else 1.0,
         )
 
     @property
@@ -465,6 +470,68 @@ def free_velocity(P: ti.template(), qd, A, B, D, Qb, Qj):
     vel = ti.Vector([vb[i] + dt * ab[i] for i in ti.static(range(3))] +
                     [vj[j] + dt * aj[j] for j in ti.static(range(N_JOINTS))])
     return vel, pb, Sinv, Dinv
+
+
+# ----------------------------------------------------------------------------- implicit contacts
+@ti.func
+def jacobian_row(d, r0, r1, r2):
+    """d^T J of a contact point with offsets r0 (from the body centre), r1 (from the hip), r2
+    (from the knee), as :func:`contact_wrench` maps a force: the base part (3) and the leg's
+    (hip, knee) part.  A body point uses the base part only."""
+    return ti.Vector([d[0], d[1], cross(r0, d)]), ti.Vector([cross(r1, d), cross(r2, d)])
+
+
+@ti.func
+def implicit_contact_blocks(P: ti.template(), n, t, v, d, stick, r0, r1, r2):
+    """A touching contact's spring-dampers, linearised for the implicit integrator
+    (``ModelConfig.contact_integrator = "implicit"``).  The force is taken at the fraction
+    theta (``contact_theta``) of the substep, F + theta (dF/dv (v+ - v) + dt dF/dx v+), along the
+    normal n (while the normal force is compressive) and along the tangent t (while the contact
+    also sticks: ``stick`` = 1), so the substep solves (M + G) dv = dt (Q + R) with
+    G = theta sum J^T d (dt c + dt^2 k) d^T J and R = -theta dt sum J^T d k (d . v).  v: the point's velocity, d < 0 its penetration.  Returns this
+    contact's part of G as blocks (base 3 x 3, base-leg 3 x 2, leg 2 x 2) and of R (base 3, leg 2)."""
+    dt = P.dt
+    th = ti.static(P.contact_theta)
+    vn = v[0] * n[0] + v[1] * n[1]
+    vt = v[0] * t[0] + v[1] * t[1]
+    on = -P.contact_stiffness * d - P.contact_damping * vn > 0.0
+    st = on and stick != 0
+    wn = ti.select(on, th * (dt * P.contact_damping + dt * dt * P.contact_stiffness), 0.0)
+    wt = ti.select(st, th * (dt * P.friction_damping + dt * dt * P.friction_stiffness), 0.0)
+    g = (ti.select(on, -th * dt * P.contact_stiffness * vn, 0.0) * n +
+         ti.select(st, -th * dt * P.friction_stiffness * vt, 0.0) * t)
+    bn, ln = jacobian_row(n, r0, r1, r2)
+    bt, lt = jacobian_row(t, r0, r1, r2)
+    gb, _gt, ga, gk = contact_wrench(g, r0, r1, r2)
+    return (wn * bn.outer_product(bn) + wt * bt.outer_product(bt), wn * bn.outer_product(ln) + wt * bt.outer_product(lt),
+            wn * ln.outer_product(ln) + wt * lt.outer_product(lt), gb, ti.Vector([ga, gk]))
+
+
+@ti.func
+def implicit_velocity(P: ti.template(), qd, A, B, D, Qb, Qj, dA, dB, dD, Rb, Rj):
+    """:func:`free_velocity` of the implicit integrator: qd + dt (M + G)^-1 (Q + R), G in blocks
+    (dA, dB, dD) and R (Rb, Rj) summed from :func:`implicit_contact_blocks`.  Also the momentum
+    pb at qd (with M itself) and the factors of M + G, which the limit stage takes (a limit
+    impulse then moves the robot as the stiffened contacts let it)."""
+    dt = P.dt
+    vb = ti.Vector([qd[0], qd[1], qd[2]])
+    vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
+    pb = A @ vb + B @ vj
+    ab, aj, Sinv, Dinv = solve(P, A + dA, B + dB, D + dD, Qb + Rb, Qj + Rj)
+    vel = ti.Vector([vb[i] + dt * ab[i] for i in ti.static(range(3))] +
+                    [vj[j] + dt * aj[j] for j in ti.static(range(N_JOINTS))])
+    return vel, pb, Sinv, Dinv
+
+
+@ti.func
+def implicit_external(P: ti.template(), qd, vel, dA, dB, Rb):
+    """The implicit part of the contacts' external force on the robot, for :func:`project`: the
+    base rows of R - G (vel - qd) / dt (linear force (2), torque about the body centre), with
+    vel the limited velocity (a limit impulse is internal: its base rows are zero)."""
+    dvb = ti.Vector([vel[i] - qd[i] for i in ti.static(range(3))])
+    dvj = ti.Vector([vel[3 + j] - qd[3 + j] for j in ti.static(range(N_JOINTS))])
+    c = Rb - (dA @ dvb + dB @ dvj) / P.dt
+    return ti.Vector([c[0], c[1]]), c[2]
 
 
 # ----------------------------------------------------------------------------- joint limits

@@ -281,9 +281,14 @@ class StepKernels:
 
     @ti.func
     def _contact(self, S, T, e, c, p, v, mu, hbound):
-        """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching).
-        ``hbound`` bounds the terrain's height near the robot: points above it skip the SDF."""
+        """Penalty contact at point p (velocity v) of contact slot c; returns (force, touching,
+        and for the implicit integrator the normal n, the penetration d and whether Coulomb's
+        cap holds the friction).  ``hbound`` bounds the terrain's height near the robot: points
+        above it skip the SDF."""
         F = ti.Vector([0.0, 0.0])
+        n = ti.Vector([0.0, 1.0])
+        d = 0.0
+        sliding = 0
         touching = 0
         if p[1] >= hbound:
             self._no_contact(S, e, c)
@@ -291,28 +296,39 @@ class StepKernels:
             d, n = T.sdf(e, p)
             if d < 0.0:
                 touching = 1
-                F, a, _sliding = dyn.contact_law(self.consts, p, v, d, n, S.anchor[e, c], S.in_contact[e, c], mu)
+                F, a, sliding = dyn.contact_law(self.consts, p, v, d, n, S.anchor[e, c], S.in_contact[e, c], mu)
                 S.anchor.put(e, c, a)
                 S.in_contact[e, c] = 1
                 S.contact_force.put(e, c, F)
             else:
                 self._no_contact(S, e, c)
-        return F, touching
+        return F, touching, n, d, sliding
 
     @ti.func
     def _forces(self, S, T, e, q, qd, tau, K, cs, c_lo, c_hi):
         """Generalised forces: Qb (3), Qj (8) in total, plus the external force (2) and torque
         about the body's centre of mass, lower-leg contact flags (4) and body contact.  Updates
-        the contact anchors and flags of env e.  (The differentiable path sums the same terms
-        in the same order from stored contact forces: ``DiffSimulator._k_forces``.)"""
+        the contact anchors and flags of env e.  With implicit contacts, also the contacts'
+        linearised terms G (blocks dA, dB, dD) and R (Rb, Rj) of
+        :func:`dynamics.implicit_contact_blocks` (zeros, unused, otherwise).  (The
+        differentiable path sums the same terms in the same order from stored contact forces:
+        ``DiffSimulator._k_forces``.)"""
         P = self.consts
         Qb, Fext, Text = dyn.base_forces(P, S.body_force[e], P.total_mass)
         Qj = ti.Vector.zero(float, N_JOINTS)
         feet = ti.Vector.zero(ti.i32, N_LEGS)
         hbound = T.height_bound(e, q[0])
+        dA = ti.Matrix.zero(float, 3, 3)
+        dB = ti.Matrix.zero(float, 3, N_JOINTS)
+        dD = ti.Matrix.zero(float, 2, N_JOINTS)
+        Rb = ti.Vector.zero(float, 3)
+        Rj = ti.Vector.zero(float, N_JOINTS)
         for k in ti.static(range(N_LEGS)):
             Qa = tau[2 * k]
             Qk = tau[2 * k + 1]
+            dBk = ti.Matrix.zero(float, 3, 2)
+            dDk = ti.Matrix.zero(float, 2, 2)
+            Rk = ti.Vector.zero(float, 2)
             for link in ti.static(range(2)):
                 dQb, dT, dQa, dQk = dyn.link_force(P, k, link, K, qd)
                 Qb += dQb
@@ -323,7 +339,8 @@ class StepKernels:
             # over constants doubled the kernel's compile time for ~3 % of speed)
             for j in range(P.n_leg_points):
                 r0, r1, r2, p, v = dyn.leg_contact_point(P, k, self._leg_point(j), K, q, qd)
-                F, touching = self._contact(S, T, e, k * P.n_leg_points + j, p, v, P.friction, hbound)
+                F, touching, n, d, sliding = self._contact(S, T, e, k * P.n_leg_points + j, p, v, P.friction,
+                                                           hbound)
                 if touching:
                     dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
                     Qb += dQb
@@ -333,9 +350,18 @@ class StepKernels:
                     Qk += dQk
                     if self._lower(j):
                         feet[k] = 1
+                    if ti.static(P.implicit_contacts):
+                        a, b, dd, rb, rk = dyn.implicit_contact_blocks(P, n, ti.Vector([n[1], -n[0]]), v, d,
+                                                                       1 - sliding, r0, r1, r2)
+                        dA += a
+                        dBk += b
+                        dDk += dd
+                        Rb += rb
+                        Rk += rk
             if ti.static(P.segment_contacts):
                 for link in ti.static(range(2)):
-                    F, r0, r1, r2, touching = self._segment_contact(S, T, e, k, link, K, q, qd, hbound, c_lo, c_hi)
+                    F, r0, r1, r2, touching, n, u, v, d, sliding = self._segment_contact(S, T, e, k, link, K, q, qd,
+                                                                                         hbound, c_lo, c_hi)
                     if touching:
                         dQb, dT, dQa, dQk = dyn.contact_wrench(F, r0, r1, r2)
                         Qb += dQb
@@ -345,8 +371,22 @@ class StepKernels:
                         Qk += dQk
                         if link == 1:
                             feet[k] = 1
+                        if ti.static(P.implicit_contacts):
+                            a, b, dd, rb, rk = dyn.implicit_contact_blocks(P, n, u, v, d, 1 - sliding, r0, r1, r2)
+                            dA += a
+                            dBk += b
+                            dDk += dd
+                            Rb += rb
+                            Rk += rk
             Qj[2 * k] = Qa
             Qj[2 * k + 1] = Qk
+            if ti.static(P.implicit_contacts):
+                for c in ti.static(range(2)):
+                    for i in ti.static(range(3)):
+                        dB[i, 2 * k + c] = dBk[i, c]
+                    for i in ti.static(range(2)):
+                        dD[i, 2 * k + c] = dDk[i, c]
+                    Rj[2 * k + c] = Rk[c]
         body = 0
         low = dyn.body_low(P, q, cs)
         if low >= hbound + BODY_SKIP_MARGIN:
@@ -357,24 +397,32 @@ class StepKernels:
         else:
             for j in range(P.n_body_points):
                 r0, p, v = dyn.body_contact_point(self._body_point(j), cs, q, qd)
-                F, touching = self._contact(S, T, e, N_LEGS * P.n_leg_points + j, p, v, P.body_friction, hbound)
+                F, touching, n, d, sliding = self._contact(S, T, e, N_LEGS * P.n_leg_points + j, p, v,
+                                                           P.body_friction, hbound)
                 if touching:
                     dQb, dT, _dQa, _dQk = dyn.contact_wrench(F, r0, r0, r0)
                     Qb += dQb
                     Fext += F
                     Text += dT
                     body = 1
+                    if ti.static(P.implicit_contacts):
+                        a, _b, _dd, rb, _rk = dyn.implicit_contact_blocks(P, n, ti.Vector([n[1], -n[0]]), v, d,
+                                                                          1 - sliding, r0, r0, r0)
+                        dA += a
+                        Rb += rb
         if ti.static(P.body_outline):
             if body == 0 and low < hbound:  # nested: Taichi's `and` does not short-circuit
                 if self._outline_touches(T, e, q, cs, c_lo, c_hi):
                     body = 1
-        return Qb, Qj, Fext, Text, feet, body
+        return Qb, Qj, Fext, Text, feet, body, (dA, dB, dD, Rb, Rj)
 
     @ti.func
     def _segment_contact(self, S, T, e, k: ti.template(), link: ti.template(), K, q, qd, hbound, c_lo, c_hi):
         """Leg k's link (0 upper, 1 lower) as a capsule against the terrain's corners: returns
-        (force, r0, r1, r2 offsets of the touching point, touching).  A new contact takes the
-        nearest corner within the radius and keeps it until it lets go."""
+        (force, r0, r1, r2 offsets of the touching point, touching, and for the implicit
+        integrator the normal, the leg's direction, the point's velocity, the penetration and
+        whether Coulomb's cap holds the friction).  A new contact takes the nearest corner within
+        the radius and keeps it until it lets go."""
         P = self.consts
         slot = ti.static(2 * k + link)
         L = ti.static(P.upper_length if link == 0 else P.lower_length)
@@ -389,6 +437,10 @@ class StepKernels:
         r0 = ti.Vector([0.0, 0.0])
         r1 = ti.Vector([0.0, 0.0])
         r2 = ti.Vector([0.0, 0.0])
+        n = ti.Vector([0.0, 1.0])
+        v = ti.Vector([0.0, 0.0])
+        d = 0.0
+        sliding = 0
         touching = 0
         low = ti.min(a[1], a[1] + L * u[1]) - P.segment_radius
         if low >= hbound:
@@ -408,9 +460,9 @@ class StepKernels:
                 d, n = dyn.segment_contact_geometry(P, u, s_c, off, cr, side, L)
                 if d < 0.0:
                     lp = ti.Vector([ti.cast(link, float), s_c])
-                    r0, r1, r2, p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
+                    r0, r1, r2, _p, v = dyn.leg_contact_point(P, k, lp, K, q, qd)
                     s_anchor = ti.select(S.seg_in[e, slot] != 0, S.seg_anchor[e, slot], s_c)
-                    F, sa, _sliding = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
+                    F, sa, sliding = dyn.segment_contact_law(P, u, v, d, n, s_c, s_anchor, P.friction)
                     touching = 1
                     S.seg_in[e, slot] = 1
                     S.seg_corner[e, slot] = ci
@@ -419,7 +471,7 @@ class StepKernels:
                     S.seg_force.put(e, slot, F)
                 else:
                     self._seg_release(S, e, slot)
-        return F, r0, r1, r2, touching
+        return F, r0, r1, r2, touching, n, u, v, d, sliding
 
     @ti.func
     def _corner_window(self, T, e, x, n_ticks):
@@ -472,12 +524,23 @@ class StepKernels:
 
     @ti.func
     def _substep(self, S, T, e, q, qd, tau, K, cs, A, B, D, c_lo, c_hi):
-        """One semi-implicit Euler substep.  K, cs, A, B, D are the kinematics and mass blocks
-        at q; the same quantities at the new q are returned for the next substep."""
+        """One semi-implicit Euler substep (with implicit contacts where the config asks).  K,
+        cs, A, B, D are the kinematics and mass blocks at q; the same quantities at the new q
+        are returned for the next substep."""
         P = self.consts
-        Qb, Qj, Fext, Text, feet, body = self._forces(S, T, e, q, qd, tau, K, cs, c_lo, c_hi)
-        vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
-        vel = self._limits(e, q, vel, B, Sinv, Dinv)
+        Qb, Qj, Fext, Text, feet, body, G = self._forces(S, T, e, q, qd, tau, K, cs, c_lo, c_hi)
+        vel = qd
+        pb = ti.Vector.zero(float, 3)
+        if ti.static(P.implicit_contacts):
+            dA, dB, dD, Rb, Rj = G
+            vel, pb, Sinv, Dinv = dyn.implicit_velocity(P, qd, A, B, D, Qb, Qj, dA, dB, dD, Rb, Rj)
+            vel = self._limits(e, q, vel, B + dB, Sinv, Dinv)
+            dF, dT = dyn.implicit_external(P, qd, vel, dA, dB, Rb)
+            Fext += dF
+            Text += dT
+        else:
+            vel, pb, Sinv, Dinv = dyn.free_velocity(P, qd, A, B, D, Qb, Qj)
+            vel = self._limits(e, q, vel, B, Sinv, Dinv)
         q_new, qd_new, K1, cs1, A1, B1, D1 = dyn.project(P, q, qd, vel, pb, Fext, Text, P.total_mass, P.body_inertia)
         return q_new, qd_new, feet, body, K1, cs1, A1, B1, D1
 

@@ -31,11 +31,23 @@ def test_defaults_are_valid_and_paper_preset_has_paper_gains():
         (dict(hip_x=10.0), "hip_x"),
         (dict(kp=1e5), "kp"),
         (dict(joint_speed_limit=0.0), "joint_speed_limit"),
+        (dict(contact_integrator="rk4"), "contact_integrator"),
     ],
 )
 def test_invalid_values_raise_naming_the_field(kw, field):
     with pytest.raises(ValueError, match=field):
         tq.ModelConfig(**kw)
+
+
+def test_implicit_contacts_lift_the_contact_bounds_on_dt_only():
+    # the explicit contact law's bounds (omega dt <= 1, c dt / m <= 1) refuse these ...
+    for kw in (dict(substeps=2), dict(substeps=1), dict(contact_damping=1e4)):
+        with pytest.raises(ValueError):
+            tq.ModelConfig(**kw)
+        assert tq.ModelConfig(contact_integrator="implicit", **kw).contact_integrator == "implicit"
+    # ... but not the PD tick's, which no contact integrator changes
+    with pytest.raises(ValueError, match="kp"):
+        tq.ModelConfig(contact_integrator="implicit", kp=1e5)
 
 
 def test_passive_and_unlimited_configs_are_allowed():

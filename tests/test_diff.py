@@ -208,6 +208,8 @@ def test_bad_inputs_raise(setup):
     ds = S["ds"]
     with pytest.raises(ValueError, match="multiple of config.substeps"):
         tq.DiffSimulator(1, 15)
+    with pytest.raises(ValueError, match="contact_integrator"):
+        tq.DiffSimulator(1, 10, tq.ModelConfig(contact_integrator="implicit"))
     with pytest.raises(ValueError, match="targets: expected shape"):
         ds.forward(S["q0"], None, S["targets"][:2])
     with pytest.raises(ValueError, match="NaN"):

@@ -10,6 +10,11 @@ from conftest import passive
 pytestmark = pytest.mark.usefixtures("f64")
 
 
+# implicit contacts at a 5 ms substep, 2.9x past the explicit contact law's bound (1.73 ms)
+IMPLICIT = dict(contact_integrator="implicit", substeps=2)
+INTEGRATORS = {"explicit": {}, "implicit": IMPLICIT}
+
+
 def _run(sim, seconds):
     ticks = int(round(seconds / sim.config.pd_dt))
     sim.step(n_ticks=ticks)
@@ -103,13 +108,20 @@ def test_flight_conserves_linear_and_angular_momentum():
     assert np.all(np.abs(L1 - L0) <= 1e-6 * np.abs(L0))
 
 
-def _slope_run(angle, mu, seconds=2.0):
+RIGID_Q = np.array([0, 0, 0, 0.05, -0.1, 0.05, -0.1, 0.05, -0.1, 0.05, -0.1], dtype=float)
+
+
+def _rigid_config(mu, **kw):
+    """A rigid robot: its joints locked by tight limits at RIGID_Q's."""
+    return tq.ModelConfig(kp=0.0, kd=0.0, joint_lower=tuple(RIGID_Q[3:] - 1e-5), joint_upper=tuple(RIGID_Q[3:] + 1e-5),
+                          speed_limits=False, friction=mu, body_friction=mu, **kw)
+
+
+def _slope_run(angle, mu, seconds=2.0, **kw):
     """A rigid robot (joints locked by tight limits) standing on a plane inclined by ``angle``."""
-    q0 = np.array([0, 0, angle, 0.05, -0.1, 0.05, -0.1, 0.05, -0.1, 0.05, -0.1], dtype=float)
-    lo = tuple(q0[3:] - 1e-5)
-    hi = tuple(q0[3:] + 1e-5)
-    cfg = tq.ModelConfig(kp=0.0, kd=0.0, joint_lower=lo, joint_upper=hi, speed_limits=False,
-                         friction=mu, body_friction=mu)
+    q0 = RIGID_Q.copy()
+    q0[2] = angle
+    cfg = _rigid_config(mu, **kw)
     slope = math.tan(angle)
     xs = np.linspace(-60, 60, 241)
     terrain = tq.Terrain(heights=slope * xs, x0=-60.0, dx=0.5)
@@ -133,11 +145,12 @@ def _slope_run(angle, mu, seconds=2.0):
     return disp, accel, sim
 
 
+@pytest.mark.parametrize("contacts", INTEGRATORS)
 @pytest.mark.parametrize("ratio", [0.9, 1.1])
-def test_body_on_slope_slides_iff_tan_exceeds_mu(ratio):
+def test_body_on_slope_slides_iff_tan_exceeds_mu(ratio, contacts):
     mu = 0.5
     angle = math.atan(ratio * mu)
-    disp, accel, sim = _slope_run(angle, mu, seconds=2.0)
+    disp, accel, sim = _slope_run(angle, mu, seconds=2.0, **INTEGRATORS[contacts])
     assert not sim.body_contacts[0]
     if ratio < 1:
         assert abs(disp) < 1e-3, disp  # static friction holds: no creep
@@ -193,8 +206,9 @@ def test_joint_speed_clipping():
     assert np.abs(sim2.get_state()[1][:, 3:]).max() > 2 * vmax.max()
 
 
-def test_standing_robot_stays_upright_for_10_s():
-    sim = tq.Simulator(1)
+@pytest.mark.parametrize("contacts", INTEGRATORS)
+def test_standing_robot_stays_upright_for_10_s(contacts):
+    sim = tq.Simulator(1, tq.ModelConfig(**INTEGRATORS[contacts]))
     stance = tq.config.DEFAULT_STANCE
     q = sim.model.stance_q(*stance, height_above=0.0)
     sim.set_state(q[None])
@@ -251,6 +265,55 @@ def test_passive_drop_with_joint_limits_never_gains_energy():
         worst = max(worst, float(np.max(sim.model.energy(s, sd)["total"] - E0)))
     assert touched.all()
     assert worst <= 1e-3 * np.abs(E0).max(), worst
+
+
+def _stand_and_drop(cfg):
+    """Two robots holding the stance 3 s, one from standing, one from 1 m above it: their
+    final body heights and the landing's lowest body height."""
+    sim = tq.Simulator(2, cfg)
+    q = np.stack([sim.model.stance_q(*tq.config.DEFAULT_STANCE, height_above=h) for h in (0.0, 1.0)])
+    sim.set_state(q)
+    sim.set_targets(q[:, 3:])
+    low = np.inf
+    for _ in range(300):
+        sim.tick()
+        low = min(low, float(sim.get_state()[0][1, 1]))
+    s, sd = sim.get_state()
+    assert np.all(np.isfinite(s)) and np.all(np.isfinite(sd)) and not sim.body_contacts.any()
+    return s[:, 1], low
+
+
+def test_implicit_contacts_at_5_ms_stand_as_explicit_at_1_ms_and_land_on_their_feet():
+    """The implicit integrator's point: a step the explicit law refuses, with the robot standing
+    as it does at the explicit default (within 1 cm) and landing from 1 m on its feet.  (The
+    landing's depth differs by more: docs/physics.md, "Implicit contacts".)"""
+    with pytest.raises(ValueError, match="dt"):
+        tq.ModelConfig(substeps=IMPLICIT["substeps"])
+    ref, ref_low = _stand_and_drop(tq.ModelConfig())
+    got, low = _stand_and_drop(tq.ModelConfig(**IMPLICIT))
+    assert abs(got[0] - ref[0]) <= 0.01, (got, ref)
+    assert got[1] > 0.8 * ref[1] and low > 0.8 * ref_low, (got, low, ref, ref_low)
+
+
+def test_rigid_drop_with_implicit_contacts_never_gains_energy_and_comes_to_rest():
+    """A rigid robot dropped 2 m on flat ground at 5 ms: the linearised contact springs may only
+    dissipate, and the robot settles (explicit contacts bounce it for ~3 s; implicit ones damp
+    the bounce within 2 s: docs/physics.md, "Implicit contacts")."""
+    sim = tq.Simulator(1, _rigid_config(0.5, **IMPLICIT))
+    q = RIGID_Q.copy()
+    q[1] = 2.0 - sim.model.forward_kinematics(q)["foot"][0][:, 1].min()
+    sim.set_state(q[None])
+    E0 = float(sim.model.energy(q[None], np.zeros((1, 11)))["total"][0])
+    worst = -np.inf
+    xs = []
+    for _ in range(100):  # 4 s
+        sim.step()
+        s, sd = sim.get_state()
+        worst = max(worst, float(sim.model.energy(s, sd)["total"][0]) - E0)
+        xs.append(s[0, 0])
+    assert sim.foot_contacts[0].all() and not sim.body_contacts[0]
+    assert worst <= 1e-6 * abs(E0), worst
+    assert abs(xs[-1] - xs[-26]) < 1e-3 and np.abs(sim.get_state()[1]).max() < 1e-2  # the last second
 
 
 def test_golden_trajectory_is_reproduced():
