@@ -209,7 +209,8 @@ class ModelConfig:
         if self.speed_limits and any(v <= 0 for v in self.joint_speed_limit):
             raise ValueError("joint_speed_limit: must be > 0 for every joint when speed_limits is on")
         if self.contact_integrator not in CONTACT_INTEGRATORS:
-            raise ValueError(f"contact_integrator: expected one of {CONTACT_INTEGRATORS}, got {self.contact_integrator!r}")
+            raise ValueError(f"contact_integrator: expected one of {CONTACT_INTEGRATORS}, "
+                             f"got {self.contact_integrator!r}")
         if not (isinstance(self.contact_theta, (int, float)) and 0.5 <= self.contact_theta <= 1.0):
             raise ValueError(f"contact_theta: must be in [0.5, 1] (stable at any dt), got {self.contact_theta!r}")
         if abs(self.hip_x) > self.body_length / 2 or abs(self.hip_y) > self.body_height / 2:

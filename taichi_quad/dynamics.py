@@ -488,8 +488,9 @@ def implicit_contact_blocks(P: ti.template(), n, t, v, d, stick, r0, r1, r2):
     theta (``contact_theta``) of the substep, F + theta (dF/dv (v+ - v) + dt dF/dx v+), along the
     normal n (while the normal force is compressive) and along the tangent t (while the contact
     also sticks: ``stick`` = 1), so the substep solves (M + G) dv = dt (Q + R) with
-    G = theta sum J^T d (dt c + dt^2 k) d^T J and R = -theta dt sum J^T d k (d . v).  v: the point's velocity, d < 0 its penetration.  Returns this
-    contact's part of G as blocks (base 3 x 3, base-leg 3 x 2, leg 2 x 2) and of R (base 3, leg 2)."""
+    G = theta sum J^T d (dt c + dt^2 k) d^T J and R = -theta dt sum J^T d k (d . v).  v: the
+    point's velocity, d < 0 its penetration.  Returns this contact's part of G as blocks (base
+    3 x 3, base-leg 3 x 2, leg 2 x 2) and of R (base 3, leg 2)."""
     dt = P.dt
     th = ti.static(P.contact_theta)
     vn = v[0] * n[0] + v[1] * n[1]
@@ -503,7 +504,8 @@ def implicit_contact_blocks(P: ti.template(), n, t, v, d, stick, r0, r1, r2):
     bn, ln = jacobian_row(n, r0, r1, r2)
     bt, lt = jacobian_row(t, r0, r1, r2)
     gb, _gt, ga, gk = contact_wrench(g, r0, r1, r2)
-    return (wn * bn.outer_product(bn) + wt * bt.outer_product(bt), wn * bn.outer_product(ln) + wt * bt.outer_product(lt),
+    return (wn * bn.outer_product(bn) + wt * bt.outer_product(bt),
+            wn * bn.outer_product(ln) + wt * bt.outer_product(lt),
             wn * ln.outer_product(ln) + wt * lt.outer_product(lt), gb, ti.Vector([ga, gk]))
 
 
