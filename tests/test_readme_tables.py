@@ -90,8 +90,20 @@ def _close(a, b):
     return a == b
 
 
-@pytest.mark.parametrize("sweep", sorted(p.name for p in (ROOT / "experiments" / "sweeps").iterdir()
-                                          if (p / "summary.json").is_file()))
+def _committed_sweeps() -> list:
+    """The sweep folders whose summary git tracks (a sweep running in the checkout rewrites its
+    own untracked summary as it goes); every one with a summary where git cannot say."""
+    on_disk = sorted(p.name for p in (ROOT / "experiments" / "sweeps").iterdir() if (p / "summary.json").is_file())
+    try:
+        out = subprocess.run(["git", "ls-files", "experiments/sweeps/*/summary.json"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        return on_disk
+    tracked = {Path(f).parent.name for f in out}
+    return [s for s in on_disk if s in tracked] if tracked else on_disk
+
+
+@pytest.mark.parametrize("sweep", _committed_sweeps())
 def test_each_committed_summary_is_what_its_trial_records_give(sweep):
     """A sweep's summary.json is a product of its trials' records (trial.json), which is all git
     keeps of them: summarised afresh, without Ray's state, it gives the same rows and commits."""
