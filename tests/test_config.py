@@ -32,6 +32,7 @@ def test_defaults_are_valid_and_paper_preset_has_paper_gains():
         (dict(kp=1e5), "kp"),
         (dict(joint_speed_limit=0.0), "joint_speed_limit"),
         (dict(contact_integrator="rk4"), "contact_integrator"),
+        (dict(contact_integrator="implicit", contact_theta=0.3), "contact_theta"),
     ],
 )
 def test_invalid_values_raise_naming_the_field(kw, field):
