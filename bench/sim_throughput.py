@@ -100,7 +100,8 @@ def main():
         print(f"LiDAR N={r['n_envs']} rays={r['n_rays']}: {r['scans_per_s']:.0f} scans/s, {r['rays_per_s'] / 1e6:.2f} M rays/s",
               flush=True)
     res["bipedal_walker"] = {} if args.skip_extras else bench_bipedal(args.seconds)
-    print("BipedalWalker-v3 (Box2D, 1 env):", res["bipedal_walker"])
+    if res["bipedal_walker"]:
+        print("BipedalWalker-v3 (Box2D, 1 env):", res["bipedal_walker"])
     out = write_json(args.out.replace("<arch>", args.arch), res)
     print(f"\nwrote {out}\n")
     print(f"Machine: {res['machine']}, arch {args.arch}, commit {res['commit']}")

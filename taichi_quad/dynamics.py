@@ -459,13 +459,21 @@ def joint_response(k: ti.template(), i: ti.template(), B, Sinv, Dinv):
 
 
 @ti.func
+def momentum(qd, A, B):
+    """The base rows of M qd: linear momentum (2) and angular momentum about the body centre."""
+    vb = ti.Vector([qd[0], qd[1], qd[2]])
+    vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
+    return A @ vb + B @ vj
+
+
+@ti.func
 def free_velocity(P: ti.template(), qd, A, B, D, Qb, Qj):
     """Velocity after an unconstrained Euler step, qd + dt M^-1 Q; also the momentum pb
     (linear (2), angular about the body centre) at qd and the solve's factors."""
     dt = P.dt
     vb = ti.Vector([qd[0], qd[1], qd[2]])
     vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
-    pb = A @ vb + B @ vj  # linear momentum (2) and angular momentum about the body centre
+    pb = momentum(qd, A, B)
     ab, aj, Sinv, Dinv = solve(P, A, B, D, Qb, Qj)
     vel = ti.Vector([vb[i] + dt * ab[i] for i in ti.static(range(3))] +
                     [vj[j] + dt * aj[j] for j in ti.static(range(N_JOINTS))])
@@ -515,14 +523,8 @@ def implicit_velocity(P: ti.template(), qd, A, B, D, Qb, Qj, dA, dB, dD, Rb, Rj)
     (dA, dB, dD) and R (Rb, Rj) summed from :func:`implicit_contact_blocks`.  Also the momentum
     pb at qd (with M itself) and the factors of M + G, which the limit stage takes (a limit
     impulse then moves the robot as the stiffened contacts let it)."""
-    dt = P.dt
-    vb = ti.Vector([qd[0], qd[1], qd[2]])
-    vj = ti.Vector([qd[3 + j] for j in ti.static(range(N_JOINTS))])
-    pb = A @ vb + B @ vj
-    ab, aj, Sinv, Dinv = solve(P, A + dA, B + dB, D + dD, Qb + Rb, Qj + Rj)
-    vel = ti.Vector([vb[i] + dt * ab[i] for i in ti.static(range(3))] +
-                    [vj[j] + dt * aj[j] for j in ti.static(range(N_JOINTS))])
-    return vel, pb, Sinv, Dinv
+    vel, _pb, Sinv, Dinv = free_velocity(P, qd, A + dA, B + dB, D + dD, Qb + Rb, Qj + Rj)
+    return vel, momentum(qd, A, B), Sinv, Dinv
 
 
 @ti.func
