@@ -80,6 +80,43 @@ def test_action_maps_affinely_onto_joint_limits(env3):
     assert np.allclose(t[1], 0.5 * (env.joint_lo + env.joint_hi), atol=1e-6)
 
 
+
+def test_gait_prior_targets_are_the_pattern_at_the_episode_time_plus_the_residual():
+    """``EnvConfig(gait_prior=...)``: a zero action tracks the pattern's open-loop targets at
+    the env's episode time, an action adds ``prior_residual`` of its half range, clipped to the
+    limits, and a reset restarts the cycle."""
+    from taichi_quad.envs.prior import pattern_targets, prior_pattern
+
+    cfg = tq.EnvConfig(gait_prior="transverse_gallop", prior_freq=2.5, prior_residual=0.3)
+    env = tq.QuadVecEnv(num_envs=2, config=cfg, autoreset_mode="disabled")
+    env.reset(seed=0)
+    phases, duty = prior_pattern("transverse gallop")
+    dt, half = cfg.model.step_dt, 0.5 * (env.joint_hi - env.joint_lo)
+    a = np.zeros((2, 8), np.float32)
+    a[1] = np.linspace(-1.0, 1.0, 8)
+    for k in range(5):
+        env.step(a)
+        base = pattern_targets(k * dt, phases, [2.5], [duty], [cfg.prior_hip_amp], [cfg.prior_knee_amp])[0]
+        want = np.clip(base[None] + 0.3 * half * a, env.joint_lo, env.joint_hi)
+        assert np.allclose(env.last_targets, want) and np.allclose(env.sim.targets, want, atol=1e-5)
+    assert not np.allclose(env.last_targets[0], pattern_targets(0.0, phases, [2.5], [duty], [0.6], [0.9])[0])
+    env.reset(seed=1)
+    env.step(np.zeros((2, 8), np.float32))
+    assert np.allclose(env.last_targets[0], np.clip(pattern_targets(0.0, phases, [2.5], [duty], [0.6], [0.9])[0],
+                                                    env.joint_lo, env.joint_hi))
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(gait_prior="moonwalk"), "unknown pattern"),
+    (dict(gait_prior="trot", prior_freq=0.0), "prior_freq"),
+    (dict(gait_prior="trot", prior_duty=1.0), "prior_duty"),
+    (dict(gait_prior="trot", prior_residual=float("nan")), "prior_residual"),
+    (dict(gait_prior="trot", prior_hip_amp=-0.1), "prior_hip_amp"),
+])
+def test_bad_gait_prior_settings_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        tq.EnvConfig(**kw)
+
 # ---------------------------------------------------------------- rewards on crafted states
 def _terms(cfg, **kw):
     n = 2

@@ -119,7 +119,7 @@ def collect(policy=None, seed: int = 0, rough: bool = True, any_course: bool = F
         obs, r, term, trunc, info = env.step(a)
         out = env.last_outputs
         step_rec["action"].append(a[0])
-        step_rec["target"].append(env.action_to_targets(a[0].astype(np.float64)))
+        step_rec["target"].append(env.last_targets[0].astype(np.float64))
         step_rec["torque"].append(out["mean_abs_torques"][0].astype(np.float64))
         step_rec["joint_acc"].append(out["joint_accelerations"][0].astype(np.float64))
         step_rec["contact_frac"].append(out["foot_contact_fraction"][0].astype(np.float64))

@@ -1,49 +1,21 @@
 """Scripted gaits: a footfall pattern forced on the robot by open-loop joint targets, to measure
 what a gait costs this robot without a policy that chose it.
 
-Each leg follows the same cycle, shifted by its touchdown phase (``gait.PATTERNS``: Hildebrand's
-patterns in this robot's leg order, 0/1 front near/far, 2/3 rear near/far).  In a cycle of
-``1 / freq`` seconds the leg's phase theta runs 0 .. 1; theta = 0 is the touchdown:
-
-* stance, theta in [0, duty): the hip sweeps from ``hip0 + hip_amp`` (forward) to
-  ``hip0 - hip_amp`` as a half cosine, the knee at its stance angle: the foot pushes back;
-* swing, theta in [duty, 1): the hip returns as a half cosine and the knee bends by up to
-  ``knee_amp`` (a half sine) to lift the foot.
-
-The stance angles are the env's start stance (``DEFAULT_STANCE``).  :func:`pattern_targets` is
-the pure generator; :func:`run` drives a batch of envs on flat ground with one parameter set per
-env and measures each with the evaluations' own gait metrics (``gait.batch_gait``: speed, Froude
-number, cost of transport, the gait name the classifier gives the footfalls it sees).
+Each leg follows one hip sweep and knee lift cycle, shifted by its touchdown phase: the pure
+generator is :func:`taichi_quad.envs.prior.pattern_targets` (an env's gait prior uses it too).
+:func:`run` drives a batch of envs on flat ground with one parameter set per env and measures
+each with the evaluations' own gait metrics (``gait.batch_gait``: speed, Froude number, cost of
+transport, the gait name the classifier gives the footfalls it sees).
 """
 from typing import Dict, Sequence
 
 import numpy as np
 
-from ..config import DEFAULT_STANCE
+from ..envs.prior import pattern_targets  # noqa: F401  (the generator; an env's gait prior uses it too)
 from . import gait as gait_mod
 from .anticipation import step_alive
 
 KEYS = ("freq", "duty", "hip_amp", "knee_amp")
-
-
-def pattern_targets(t, phases, freq, duty, hip_amp, knee_amp, stance=DEFAULT_STANCE) -> np.ndarray:
-    """Joint targets (n, 8) at time ``t`` (s) of n scripted robots: ``phases`` (n, 4) touchdown
-    phases (cycles), ``freq`` (n,) stride frequency (Hz), ``duty`` (n,) stance fraction in
-    (0, 1), ``hip_amp`` (n,) and ``knee_amp`` (n,) (rad).  Order: hip, knee of leg 0, 1, 2, 3."""
-    phases = np.atleast_2d(np.asarray(phases, float))
-    freq, duty, hip_amp, knee_amp = (np.asarray(v, float).reshape(-1, 1) for v in (freq, duty, hip_amp, knee_amp))
-    if np.any(freq <= 0) or np.any((duty <= 0) | (duty >= 1)):
-        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
-    theta = np.mod(freq * t - phases, 1.0)  # (n, 4)
-    stance_part = theta < duty
-    u_st = np.clip(theta / duty, 0.0, 1.0)
-    u_sw = np.clip((theta - duty) / (1.0 - duty), 0.0, 1.0)
-    hip = np.where(stance_part, hip_amp * np.cos(np.pi * u_st), -hip_amp * np.cos(np.pi * u_sw)) + stance[0]
-    knee = stance[1] - np.where(stance_part, 0.0, knee_amp * np.sin(np.pi * u_sw))
-    out = np.empty((phases.shape[0], 8))
-    out[:, 0::2] = hip
-    out[:, 1::2] = knee
-    return out
 
 
 def grid(patterns: Sequence[str], freqs, duties, hip_amps, knee_amps) -> Dict[str, np.ndarray]:

@@ -10,6 +10,7 @@ import numpy as np
 from ..config import LidarConfig, ModelConfig
 from ..courses import CourseConfig, course_config
 from .layout import OBS_LAYOUT
+from .prior import prior_pattern
 from .rewards import RewardConfig, make_reward
 
 GAINS = ("default", "paper")  # ModelConfig() (Kp 400, Kd 8/4) or ModelConfig.paper() (Kp 100, Kd 2/1)
@@ -50,6 +51,16 @@ class EnvConfig:
     # crosses at the top level goes to a random level.  Off: courses at the config's own ranges.
     curriculum: bool = False
     curriculum_levels: int = 10
+    # a gait prior (envs/prior.py; "" = none, the paper's mapping): the joint targets are a
+    # footfall pattern's open-loop targets at the episode's time (a key of analysis.gait.PATTERNS,
+    # e.g. "trot" or "transverse_gallop") plus the action as a residual, prior_residual of the
+    # action's own half range (the policy sees the cycle only through its joints)
+    gait_prior: str = ""
+    prior_freq: float = 3.0  # Hz, stride frequency
+    prior_duty: float = 0.0  # stance fraction in (0, 1); 0: the pattern's own
+    prior_hip_amp: float = 0.6  # rad, hip sweep about the stance angle
+    prior_knee_amp: float = 0.9  # rad, knee lift in swing
+    prior_residual: float = 0.3  # the residual's range, a fraction of the actions' half range
 
     def __post_init__(self):
         if not isinstance(self.max_episode_steps, int) or self.max_episode_steps < 1:
@@ -70,6 +81,16 @@ class EnvConfig:
             raise ValueError("blind and privileged: the observation's terrain part is either zeroed or privileged")
         if not isinstance(self.curriculum_levels, int) or self.curriculum_levels < 2:
             raise ValueError(f"curriculum_levels: must be an integer >= 2, got {self.curriculum_levels!r}")
+        if self.gait_prior:
+            prior_pattern(self.gait_prior)  # raises on an unknown name
+            if not (np.isfinite(self.prior_freq) and self.prior_freq > 0):
+                raise ValueError(f"prior_freq: must be a finite number > 0 (Hz), got {self.prior_freq!r}")
+            for name in ("prior_hip_amp", "prior_knee_amp", "prior_residual"):
+                v = getattr(self, name)
+                if not (np.isfinite(v) and v >= 0):
+                    raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+            if not (np.isfinite(self.prior_duty) and 0 <= self.prior_duty < 1):
+                raise ValueError(f"prior_duty: must be in [0, 1) (0: the pattern's own), got {self.prior_duty!r}")
 
     @classmethod
     def from_overrides(cls, reward: str = "drs", target: str = "vx", blind: bool = False, gains: str = "default",

@@ -54,6 +54,7 @@ from ..terrain import Terrain, TerrainBatch, next_obstacles, surface_heights
 from .config import EnvConfig, with_overrides
 from .layout import (OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, PRIVILEGED_OBSTACLES, PRIVILEGED_UNDER, action_to_targets,
                      obs_index, privileged_footprint, targets_to_action)
+from .prior import pattern_targets, prior_pattern
 from .render import Renderer
 from .rewards import reward_terms, total
 
@@ -410,7 +411,8 @@ class QuadVecEnv(VectorEnv):
         y0 = self._q[:, 1].copy()
         pitch0 = self._q[:, 2].copy()
         joints0 = self._q[:, 3:].copy()
-        self.sim.set_targets(self.action_to_targets(a))
+        self.last_targets = self.policy_targets(a)  # rad (n, 8), what this step's PD ticks track
+        self.sim.set_targets(self.last_targets)
         self.sim.step()
         pushed = np.nonzero(self._push)[0]
         if len(pushed):
@@ -552,6 +554,22 @@ class QuadVecEnv(VectorEnv):
     def action_to_targets(self, actions) -> np.ndarray:
         """Joint position targets (rad) for actions in [-1, 1] (..., 8) (the env's mapping)."""
         return action_to_targets(actions, self.joint_lo, self.joint_hi)
+
+    def policy_targets(self, actions) -> np.ndarray:
+        """The joint targets (n, 8, rad) the next step sets for ``actions`` (n, 8): the actions
+        mapped onto the joint limits; with a gait prior (``EnvConfig.gait_prior``), the
+        pattern's targets at each env's episode time plus the actions as a residual of
+        ``prior_residual`` times their half range, clipped to the joint limits."""
+        cfg = self.config
+        if not cfg.gait_prior:
+            return self.action_to_targets(actions)
+        phases, own_duty = prior_pattern(cfg.gait_prior)
+        n = len(actions)
+        base = pattern_targets(self._t * cfg.model.step_dt, phases, np.full(n, cfg.prior_freq),
+                               np.full(n, cfg.prior_duty or own_duty), np.full(n, cfg.prior_hip_amp),
+                               np.full(n, cfg.prior_knee_amp))
+        half = 0.5 * (self.joint_hi - self.joint_lo)
+        return np.clip(base + cfg.prior_residual * half * np.asarray(actions, np.float64), self.joint_lo, self.joint_hi)
 
     def targets_to_action(self, targets) -> np.ndarray:
         """The actions (..., 8) whose targets are ``targets`` (rad); inverse of :meth:`action_to_targets`."""
