@@ -117,6 +117,61 @@ def test_bad_gait_prior_settings_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
         tq.EnvConfig(**kw)
 
+def test_prior_stance_is_where_the_pattern_holds_the_knee_at_its_stance_angle():
+    """``pattern_stance`` marks the legs in stance exactly where ``pattern_targets`` keeps the
+    knee at its stance angle (the swing bends it), over two cycles of every pattern."""
+    from taichi_quad.analysis.gait import PATTERNS
+    from taichi_quad.config import DEFAULT_STANCE
+    from taichi_quad.envs.prior import pattern_phase, pattern_stance, pattern_targets
+
+    t = np.linspace(0.0, 2.0, 401)
+    for name, (phases, duty) in PATTERNS.items():
+        n = len(t)
+        args = (np.tile(phases, (n, 1)), np.full(n, 1.0))
+        st = pattern_stance(t, *args, np.full(n, duty))
+        knee = pattern_targets(t, *args, np.full(n, duty), np.full(n, 0.6), np.full(n, 0.9))[:, 1::2]
+        theta = pattern_phase(t, *args)
+        inner = (theta > 1e-6) & (np.abs(theta - duty) > 1e-6)  # off the switching instants
+        assert np.array_equal(st[inner], np.isclose(knee, DEFAULT_STANCE[1])[inner]), name
+        assert abs(st.mean() - duty) < 0.02, name  # each leg in stance for its duty of the cycle
+    with pytest.raises(ValueError, match="duty"):
+        pattern_stance(0.0, PATTERNS["trot"][0], [1.0], [1.0])
+
+
+def test_phase_reward_counts_the_legs_whose_contact_agrees_with_the_prior():
+    cfg = RewardConfig(mode="baseline", phase_weight=0.5)
+    stance = np.array([[1, 1, 0, 0], [1, 1, 0, 0]], bool)  # against contacts [[1,1,0,0],[0,0,0,0]]
+    t = _terms(cfg, stance=stance)
+    assert t["phase"][0] == pytest.approx(0.5) and t["phase"][1] == pytest.approx(0.0)
+    assert _terms(cfg, stance=~stance)["phase"][0] == pytest.approx(-0.5)
+    assert "phase" not in _terms(RewardConfig(mode="baseline"))  # 0: no such term, presets unchanged
+    with pytest.raises(ValueError, match="stance"):
+        _terms(cfg)
+    with pytest.raises(ValueError, match="phase_weight"):
+        RewardConfig(phase_weight=-1.0)
+
+
+def test_phase_reward_in_the_env_follows_the_prior_and_needs_one():
+    from taichi_quad.envs.rewards import make_reward
+
+    with pytest.raises(ValueError, match="gait_prior"):
+        tq.EnvConfig(reward=make_reward("baseline", phase_weight=0.5))
+    cfg = tq.EnvConfig(reward=make_reward("baseline", phase_weight=0.5), gait_prior="transverse_gallop")
+    env = tq.QuadVecEnv(num_envs=4, config=cfg, autoreset_mode="same_step")
+    env.reset(seed=0)
+    seen = set()
+    for _ in range(12):
+        info = env.step(np.zeros((4, 8), np.float32))[-1]
+        stance = env.prior_stance()
+        alive = ~info["fell"]
+        want = 0.5 * (2.0 * np.mean(env.last_outputs["foot_contacts"] == stance, axis=1) - 1.0)
+        assert np.allclose(info["reward_phase"][alive], want[alive])
+        seen |= set(np.round(info["reward_phase"][alive], 3).tolist())
+    assert len(seen) > 1  # the term moves with the cycle
+    with pytest.raises(ValueError, match="no gait prior"):
+        tq.QuadVecEnv(num_envs=1).prior_stance()
+
+
 # ---------------------------------------------------------------- rewards on crafted states
 def _terms(cfg, **kw):
     n = 2

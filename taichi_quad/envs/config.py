@@ -91,6 +91,8 @@ class EnvConfig:
                     raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
             if not (np.isfinite(self.prior_duty) and 0 <= self.prior_duty < 1):
                 raise ValueError(f"prior_duty: must be in [0, 1) (0: the pattern's own), got {self.prior_duty!r}")
+        elif self.reward.phase_weight > 0:
+            raise ValueError("reward phase_weight: rewards agreement with a gait prior's stance phase; set gait_prior too")
 
     @classmethod
     def from_overrides(cls, reward: str = "drs", target: str = "vx", blind: bool = False, gains: str = "default",

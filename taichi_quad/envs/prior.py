@@ -30,6 +30,23 @@ def prior_pattern(name: str):
     return np.asarray(phases, float), float(duty)
 
 
+def pattern_phase(t, phases, freq) -> np.ndarray:
+    """Each leg's phase theta in [0, 1) (n, 4) at time ``t`` (s; a number, or one per robot
+    (n,)): 0 at its touchdown, ``phases`` (n, 4) its touchdown phases (cycles), ``freq`` (n,) Hz."""
+    phases = np.atleast_2d(np.asarray(phases, float))
+    freq = np.asarray(freq, float).reshape(-1, 1)
+    t = np.asarray(t, float).reshape(-1, 1)
+    return np.mod(freq * t - phases, 1.0)
+
+
+def pattern_stance(t, phases, freq, duty) -> np.ndarray:
+    """Which legs (n, 4) the pattern has in stance at time ``t``: theta < ``duty`` (n,)."""
+    duty = np.asarray(duty, float).reshape(-1, 1)
+    if np.any(np.asarray(freq, float) <= 0) or np.any((duty <= 0) | (duty >= 1)):
+        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
+    return pattern_phase(t, phases, freq) < duty
+
+
 def pattern_targets(t, phases, freq, duty, hip_amp, knee_amp, stance=DEFAULT_STANCE) -> np.ndarray:
     """Joint targets (n, 8) at time ``t`` (s; a number, or one per robot (n,)) of n robots:
     ``phases`` (n, 4) touchdown phases (cycles), ``freq`` (n,) stride frequency (Hz), ``duty``
@@ -39,8 +56,7 @@ def pattern_targets(t, phases, freq, duty, hip_amp, knee_amp, stance=DEFAULT_STA
     freq, duty, hip_amp, knee_amp = (np.asarray(v, float).reshape(-1, 1) for v in (freq, duty, hip_amp, knee_amp))
     if np.any(freq <= 0) or np.any((duty <= 0) | (duty >= 1)):
         raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
-    t = np.asarray(t, float).reshape(-1, 1)
-    theta = np.mod(freq * t - phases, 1.0)  # (n, 4)
+    theta = pattern_phase(t, phases, freq)  # (n, 4)
     stance_part = theta < duty
     u_st = np.clip(theta / duty, 0.0, 1.0)
     u_sw = np.clip((theta - duty) / (1.0 - duty), 0.0, 1.0)

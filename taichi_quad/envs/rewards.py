@@ -91,6 +91,11 @@ class RewardConfig:
     success_bonus: float = 0.0  # added on the step that crosses the end line (paper: none)
     energy_weight: float = 0.0008  # energy mode: reward per W of mechanical power (docs/gait.md)
     alive_scale: float = 1.0  # energy mode: the alive bonus per step is alive_scale x v_target
+    # any mode, with a gait prior (EnvConfig.gait_prior): per step, phase_weight x (the fraction of
+    # legs whose contact agrees with the prior's stance phase, less the fraction that disagrees),
+    # in [-phase_weight, phase_weight], after the periodic reward composition of Siekmann et al.
+    # 2021; 0: no such term
+    phase_weight: float = 0.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -104,7 +109,7 @@ class RewardConfig:
         if self.qdd not in ("step", "substep"):
             raise ValueError(f"qdd: expected 'step' or 'substep', got {self.qdd!r}")
         for name in ("c1", "c2", "c3", "c4", "c5", "c6", "c7", "torque_scale", "acc_scale", "energy_weight",
-                     "alive_scale"):
+                     "alive_scale", "phase_weight"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
@@ -132,11 +137,12 @@ class RewardConfig:
 
 
 def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, tau_max, qdd_sq, contacts,
-                 fell, success, power=None) -> Dict[str, np.ndarray]:
+                 fell, success, power=None, stance=None) -> Dict[str, np.ndarray]:
     """Per-env reward terms, each already scaled and signed, shape (n,).
 
     tau_abs, qdd_sq: (n, 8); contacts: (n, 4) bool; fell, success: (n,) bool; power: (n,) W
-    (needed by the energy mode).  The total reward
+    (needed by the energy mode); stance: (n, 4) bool, the legs a gait prior has in stance
+    (needed by ``phase_weight`` > 0).  The total reward
     is the sum of the terms; on a fall every other term is zero and ``fall`` is the penalty
     (the paper's case split).
     """
@@ -177,6 +183,11 @@ def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, t
         terms["torque"] = -cfg.torque_scale * np.sum(k1 * tau_abs, axis=1)
         terms["joint_acc"] = -cfg.acc_scale * np.sum(k2 * qdd_sq, axis=1)
         p_fall = cfg.p_fall
+    if cfg.phase_weight > 0:
+        if stance is None:
+            raise ValueError("phase_weight > 0 needs the gait prior's stance phase (stance=...): set EnvConfig.gait_prior")
+        agree = np.mean(np.asarray(contacts, bool) == np.asarray(stance, bool), axis=1)
+        terms["phase"] = cfg.phase_weight * (2.0 * agree - 1.0)
     for k in terms:
         terms[k] = np.where(alive, terms[k], 0.0)
     terms["fall"] = np.where(fell, p_fall, 0.0)

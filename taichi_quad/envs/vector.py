@@ -54,7 +54,7 @@ from ..terrain import Terrain, TerrainBatch, next_obstacles, surface_heights
 from .config import EnvConfig, with_overrides
 from .layout import (OBS_DIM, OBS_LAYOUT, PRIVILEGED_AHEAD, PRIVILEGED_OBSTACLES, PRIVILEGED_UNDER, action_to_targets,
                      obs_index, privileged_footprint, targets_to_action)
-from .prior import pattern_targets, prior_pattern
+from .prior import pattern_stance, pattern_targets, prior_pattern
 from .render import Renderer
 from .rewards import reward_terms, total
 
@@ -443,7 +443,8 @@ class QuadVecEnv(VectorEnv):
         terms = reward_terms(rc, vx=(self._q[:, 0] - x0) / dt, vy=(self._q[:, 1] - y0) / dt, dx=self._q[:, 0] - x0,
                              pitch=self._q[:, 2], pitch_prev=pitch0, tau_abs=tau_abs,
                              tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
-                             fell=fell, success=success, power=power)
+                             fell=fell, success=success, power=power,
+                             stance=self.prior_stance() if rc.phase_weight > 0 else None)
         for k in terms:
             terms[k] = np.where(blow | pending, 0.0, terms[k])
         reward = total(terms)
@@ -570,6 +571,18 @@ class QuadVecEnv(VectorEnv):
                                np.full(n, cfg.prior_knee_amp))
         half = 0.5 * (self.joint_hi - self.joint_lo)
         return np.clip(base + cfg.prior_residual * half * np.asarray(actions, np.float64), self.joint_lo, self.joint_hi)
+
+    def prior_stance(self) -> np.ndarray:
+        """The legs (n, 4, bool) the gait prior has in stance at each env's current episode time
+        (the end of the step just taken; what ``RewardConfig.phase_weight`` compares the foot
+        contacts with)."""
+        cfg = self.config
+        if not cfg.gait_prior:
+            raise ValueError("prior_stance: this env has no gait prior (EnvConfig.gait_prior)")
+        phases, own_duty = prior_pattern(cfg.gait_prior)
+        n = self.num_envs
+        return pattern_stance(self._t * cfg.model.step_dt, phases, np.full(n, cfg.prior_freq),
+                              np.full(n, cfg.prior_duty or own_duty))
 
     def targets_to_action(self, targets) -> np.ndarray:
         """The actions (..., 8) whose targets are ``targets`` (rad); inverse of :meth:`action_to_targets`."""
