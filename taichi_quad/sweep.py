@@ -41,6 +41,9 @@ from .experiments import EXPERIMENTS, flags
 from .stats import t_interval  # noqa: F401  (part of this module's API: the intervals of its summaries)
 EVAL_KEYS = ("success_rate", "fall_rate", "mean_speed")
 TRIAL_RECORD = "trial.json"  # a trial's config, last reported result and error: what summarise reads
+GRID_RECORD = "grid.json"  # the experiments x seeds of a sweep's latest run: what a resume must match
+# the settings every trial of a sweep shares (its record's config holds them): a rerun must ask the same
+SETTINGS = ("total_steps", "extra", "eval_episodes", "eval_seed_base", "eval_levels")
 CURVE = "curve.csv"  # a trial's learning curve, thinned from its metrics.jsonl
 CURVE_ROWS = 100  # at most this many iterations in curve.csv (evenly spaced, the last one always)
 CURVE_COLUMNS = ("iteration", "global_step", "wall_s", "steps_per_s", "episode_return", "episode_length",
@@ -311,6 +314,19 @@ def _rank(r) -> tuple:
     return (finished, not getattr(r, "copy", False), r.error is not None, m.get("global_step") or -1, str(r.path))
 
 
+def check_settings(path, settings: dict) -> None:
+    """Refuse to run on in sweep folder ``path`` with other :data:`SETTINGS` than its trials
+    were run with (their records' configs), which would mix trials of two protocols in one
+    summary (or, restored, silently keep the old ones): a clear error naming the difference."""
+    for r in read_trials(path):
+        c = r.config or {}
+        for k in SETTINGS:
+            if k in c and json.loads(json.dumps(c[k])) != settings[k]:
+                raise ValueError(f"sweep {Path(path).name!r} ran its trials with {k} = {c[k]!r} "
+                                 f"({Path(r.path).name}), not {settings[k]!r}: run it with its own settings, "
+                                 "or name a new sweep")
+
+
 def read_trials(path) -> list:
     """The trials of a sweep folder from what it holds without Ray's state: one record per
     ``trial_*`` folder (``config``, ``metrics``, ``error``, ``path``, as a Tune result has them),
@@ -407,6 +423,20 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
                  include_dashboard=False, runtime_env=_runtime_env())
     fail = dict(fail or {})
     restorable = tune.Tuner.can_restore(str(path))
+    trials = sorted(f"{n}:{int(s)}" for n in names for s in seeds)
+    settings = json.loads(json.dumps(dict(
+        total_steps=total_steps, extra=list(extra), eval_episodes=int(eval_episodes),
+        eval_seed_base=int(EVAL_SEED_BASE if eval_seed_base is None else eval_seed_base),
+        eval_levels=[float(d) for d in eval_levels])))
+    if path.is_dir():
+        check_settings(path, settings)
+    grid = path / GRID_RECORD
+    if restorable and grid.is_file() and json.loads(grid.read_text()).get("trials") != trials:
+        # Ray's restore would run the stored grid and drop what was asked: start a new run that
+        # keeps the finished trials from their records instead
+        print(f"[sweep] {path}: the experiments or seeds differ from its last run's; a new run keeps "
+              f"the finished trials from their records", flush=True)
+        restorable = False
     # without Ray's state, the trials an earlier run finished (the records git holds) are not rerun
     prior = {} if restorable or not path.is_dir() else finished_trials(path)
     ext = {}
@@ -430,6 +460,8 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
         print(f"[sweep] resuming {path} (finished trials are kept; failed ones are not rerun)", flush=True)
         tuner = tune.Tuner.restore(str(path), trainable=trainable, resume_unfinished=True, resume_errored=False)
     else:
+        path.mkdir(parents=True, exist_ok=True)
+        grid.write_text(json.dumps(dict(trials=trials), indent=1) + "\n")
         tuner = tune.Tuner(
             trainable, param_space=space,
             run_config=tune.RunConfig(

@@ -97,6 +97,17 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     (longer,) = (tmp_path / "tiny_long").glob("trial_*name=exp5_drs*")
     assert [json.loads(line)["iteration"] for line in (longer / "metrics.jsonl").read_text().splitlines()] == [1, 2, 3, 4, 5]
     assert json.loads((longer / "trial.json").read_text())["config"]["extends"] == f"tiny/{originals[0].name}"
+    # more seeds asked of a sweep whose Ray state is here: the new seed trains, the finished
+    # trial is kept (Ray's restore alone would run the old grid and drop the new seed)
+    s7 = run_sweep(**dict(kw, names=["exp5_drs"], seeds=[0, 1], fail=None))
+    assert s7["rows"]["exp5_drs"]["seeds"] == [0, 1]
+    assert len((originals[0] / "attempts.txt").read_text().splitlines()) == 1
+    assert json.loads((path / "grid.json").read_text())["trials"] == ["exp5_drs:0", "exp5_drs:1"]
+    # other settings than its trials ran with: refused, naming the difference
+    with pytest.raises(ValueError, match="total_steps = 192"):
+        run_sweep(**dict(kw, names=["exp5_drs"], total_steps=4 * 64))
+    with pytest.raises(ValueError, match="eval_episodes"):
+        run_sweep(**dict(kw, names=["exp5_drs"], eval_episodes=3))
 
 
 def test_summary_of_a_sweep_in_progress():
