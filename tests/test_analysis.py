@@ -335,9 +335,21 @@ def test_sweep_summary_carries_the_gait_and_plot_gait_map_draws_it(tmp_path):
     assert g["speed_median"]["mean"] == pytest.approx(6.1) and g["speed_median"]["ci95"] > 0
     (tmp_path / "summary.json").write_text(json.dumps(s))
     out = tmp_path / "map.png"
+    ref = dict(rough=dict(gait=dict(speed_median=4.0, froude_median=0.33, cost_of_transport_median=1.3,
+                                    duty_mean_median=0.3, stride_cv_median=0.6, dominant_gait="irregular",
+                                    dominant_share=0.5)))
+    (tmp_path / "ref.json").write_text(json.dumps(ref))
+    assert pg.reference_point(ref) == dict(speed=4.0, froude=0.33, cot=1.3, duty=0.3, cv=0.6, gait="irregular", share=0.5)
+    with pytest.raises(ValueError, match="no gait"):
+        pg.reference_point(dict(rough=dict(success_rate=1.0)))
     r = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_gait_map.py"), str(tmp_path / "summary.json"),
-                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+                        "--out", str(out), "--reference", f"DRS={tmp_path / 'ref.json'}"],
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+    bad = subprocess.run([sys.executable, str(ROOT / "analysis" / "plot_gait_map.py"), str(tmp_path / "summary.json"),
+                          "--out", str(out), "--reference", str(tmp_path / "ref.json")], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "LABEL=EVAL.json" in bad.stderr
     import matplotlib.image as mpimg
 
     assert mpimg.imread(out)[..., :3].std() > 0.05

@@ -360,3 +360,15 @@ def map_series(summary: dict, terrain: str = "rough") -> dict:
             p[k], p[k + "_ci"] = g[key]["mean"], g[key]["ci95"] or 0.0
         out.setdefault(re.sub(r"_v[0-9.]+(?=_|$)", "", name), []).append(p)
     return {k: sorted(v, key=lambda p: p["speed"]) for k, v in out.items()}
+
+
+def reference_point(evaluation: dict, terrain: str = "rough") -> dict:
+    """One evaluated policy as a point beside the gait map (an ``rl/evaluate.py`` JSON's gait
+    block on ``terrain``): speed, Froude number, cost of transport (``cot``), duty factor,
+    stride CV (medians over its episodes), its dominant gait and that gait's share."""
+    g = (evaluation.get(terrain) or {}).get("gait")
+    if not g or g.get("speed_median") is None:
+        raise ValueError(f"no gait on {terrain!r} courses in this evaluation (rl/evaluate.py measures it)")
+    return dict(speed=g["speed_median"], froude=g["froude_median"], cot=g["cost_of_transport_median"],
+                duty=g["duty_mean_median"], cv=g["stride_cv_median"], gait=g["dominant_gait"],
+                share=g["dominant_share"])
