@@ -361,6 +361,7 @@ def test_cli_smoke_run_writes_logs_checkpoints_and_evaluates(tmp_path):
                        timeout=600, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads(out.read_text())
+    assert res["commit"] and res["machine"] and res["command"].startswith("python rl/evaluate.py ")  # provenance
     for terrain in ("rough", "flat"):
         assert set(res[terrain]) >= {"success_rate", "fall_rate", "mean_speed", "mean_progress", "obstacles", "gait"}
         assert res[terrain]["episodes"] == 3 and len(res[terrain]["gait_episodes"]) == 3

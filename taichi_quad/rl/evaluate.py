@@ -338,4 +338,7 @@ def main(argv=None, description: str = ""):
                                for t, r in lv.items() if isinstance(r, dict)} for d, lv in out["levels"].items()}
     print(json.dumps(shown, indent=1))
     if args.out:
-        Path(args.out).write_text(json.dumps(out, indent=1))
+        from ..provenance import write_json
+
+        cmd = " ".join(["python rl/evaluate.py", *(sys.argv[1:] if argv is None else argv)])
+        write_json(args.out, dict(out, command=cmd))  # with the machine, commit and date
