@@ -326,6 +326,11 @@ def test_train_env_kw_changes_the_training_env_only():
         ppo.PPOConfig(train_env_kw="model.substep=6").validate()
     with pytest.raises(ValueError, match="train_env_kw: .*substeps"):
         ppo.PPOConfig(train_env_kw="model.substeps=0").validate()
+    # checked on top of env_kw: a reward term that needs an env_kw key (the gait prior) passes
+    both = ppo.PPOConfig(reward="baseline", reward_kw="phase_weight=0.5", env_kw="gait_prior=transverse_gallop",
+                         train_env_kw="model.substeps=6")
+    both.validate()
+    assert env_kwargs(both, training=True)["config"].gait_prior == "transverse_gallop"
 
 
 def tq_paper_kp():

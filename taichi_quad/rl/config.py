@@ -192,16 +192,16 @@ class PPOConfig:
         ``training``, the training env's (``train_env_kw`` applied on top of ``env_kw``)."""
         from ..envs.config import EnvConfig
 
-        env_kw = self.env_kw
+        def build(env_kw):
+            return EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
+                                            reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
+
+        cfg = build(self.env_kw)
         if training and self.train_env_kw.strip():
-            try:  # its own keys checked on their own, so that an error names the option
-                EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                         reward_kw=self.reward_kw, env_kw=self.train_env_kw, course=self.course_name)
+            try:  # on top of env_kw (a later key wins); an error here names the option
+                cfg = build(",".join(t for t in (self.env_kw, self.train_env_kw) if t.strip()))
             except ValueError as exc:
                 raise ValueError(f"train_env_kw: {exc}") from None
-            env_kw = ",".join(t for t in (env_kw, self.train_env_kw) if t.strip())  # a later key wins
-        cfg = EnvConfig.from_overrides(reward=self.reward, target=self.target, blind=self.blind, gains=self.gains,
-                                       reward_kw=self.reward_kw, env_kw=env_kw, course=self.course_name)
         return cfg.replace(curriculum=True) if self.curriculum else cfg
 
     @property
