@@ -7,7 +7,8 @@ experiments (the gait map's ``gait_v<speed>_<weight>``: one series per energy we
 Reads the sweep's ``summary.json`` (``rows[*]["gait"]``: per terrain the means over seeds, with
 t intervals, of each trial's median speed, Froude number, cost of transport, duty factor and
 stride CV on its test courses, and the dominant gait over seeds) and writes a 150 dpi PNG with
-three panels, rough courses.  Dashed lines at Froude 0.5 and 2.5 mark the animal walk-trot and
+four panels, rough courses (the fourth: stride-period CV against speed, dashed at 0.2, the
+regular-gait bound).  Dashed lines at Froude 0.5 and 2.5 mark the animal walk-trot and
 trot-gallop transitions.  The footer names the sweep, its commit and machine, and the command.
 ``--reference LABEL=EVAL.json`` (repeatable) adds an evaluated policy (``rl/evaluate.py --out``)
 as a star on each panel, e.g. the shipped DRS policy, to compare costs at equal speed.
@@ -31,7 +32,7 @@ def plot(summary: dict, out, command: str = "", references=()) -> Path:
 
     ser = series(summary)
     gaits = sorted({p["gait"] for pts in ser.values() for p in pts} | {r["gait"] for _, r in references})
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.8))
     colors = plt.get_cmap("tab10")
     for i, (grp, pts) in enumerate(ser.items()):
         c = colors(i % 10)
@@ -43,11 +44,14 @@ def plot(summary: dict, out, command: str = "", references=()) -> Path:
                          capsize=3, label=grp)
         axes[2].errorbar(sp, [p["duty"] for p in pts], yerr=[p["duty_ci"] for p in pts], color=c, marker="o", ms=4,
                          capsize=3, label=grp)
+        axes[3].errorbar(sp, [p["cv"] for p in pts], yerr=[p["cv_ci"] for p in pts], color=c, marker="o", ms=4,
+                         capsize=3, label=grp)
     for j, (label, r) in enumerate(references):
         c = plt.get_cmap("Dark2")(j % 8)
         axes[0].scatter([r["froude"]], [gaits.index(r["gait"]) - 0.08 * (j + 1)], marker="*", s=120, color=c, label=label)
         axes[1].scatter([r["speed"]], [r["cot"]], marker="*", s=120, color=c, label=label, zorder=3)
         axes[2].scatter([r["speed"]], [r["duty"]], marker="*", s=120, color=c, label=label, zorder=3)
+        axes[3].scatter([r["speed"]], [r["cv"]], marker="*", s=120, color=c, label=label, zorder=3)
     axes[0].set_yticks(range(len(gaits)))
     axes[0].set_yticklabels(gaits, fontsize=7)
     for x in (0.5, 2.5):
@@ -58,6 +62,10 @@ def plot(summary: dict, out, command: str = "", references=()) -> Path:
     axes[1].set_ylabel("cost of transport (95 % t over seeds)")
     axes[2].set_xlabel("speed (m/s)")
     axes[2].set_ylabel("mean duty factor (95 % t over seeds)")
+    axes[3].axhline(0.2, color="0.5", ls="--", lw=0.8)  # the regular-gait bound of docs/gait.md
+    axes[3].set_xlabel("speed (m/s)")
+    axes[3].set_ylabel("stride-period CV (95 % t over seeds)")
+    axes[3].set_ylim(bottom=0)
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=7)

@@ -740,6 +740,35 @@ def levels_markdown(summary: dict, terrains=("rough", "flat")) -> list:
     return lines
 
 
+def gait_markdown(summary: dict, terrain: str = "rough") -> list:
+    """The gait of each experiment on ``terrain``'s test courses (its rows' ``gait`` block,
+    :func:`gait_summary`): per seed the medians over its episodes, mean over seeds ± t
+    half-width (no ± for one seed), and the dominant gait over seeds, as lines; [] without."""
+    rows = {n: r for n, r in summary["rows"].items() if (r.get("gait") or {}).get(terrain)}
+    if not rows:
+        return []
+
+    def num(d, digits=2, scale=1.0):
+        if d["mean"] is None:
+            return "-"
+        ci = "" if d["ci95"] is None else f" ± {scale * d['ci95']:.{digits}f}"
+        return f"{scale * d['mean']:.{digits}f}{ci}"
+
+    lines = ["", f"Gait on the {terrain} test courses (per seed the median over its episodes; mean over seeds, "
+                 "± the 95 % t half-width where there are 2 or more):", "",
+             "| experiment | seeds | speed m/s | Froude | stride CV | duty factor | cost of transport | "
+             "worst joint at a limit % | dominant gait (seeds with it) | its share of episodes % |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for name, r in rows.items():
+        g = r["gait"][terrain]
+        lines.append(f"| {r['label']} (`{r.get('name', name)}`) | {len(r['seeds'])}{status_note(r)} | "
+                     f"{num(g['speed_median'])} | {num(g['froude_median'])} | {num(g['stride_cv_median'])} | "
+                     f"{num(g['duty_mean_median'])} | {num(g['cost_of_transport_median'])} | "
+                     f"{num(g['at_limit_max_median'], 0, 100)} | {g['dominant_gait']} ({g['seeds_with_it']}) | "
+                     f"{num(g['dominant_share'], 0, 100)} |")
+    return lines
+
+
 OBSTACLE_TABLE_EDGES = dict(gap=(0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0), stump=(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 7.0))
 
 

@@ -172,3 +172,26 @@ def test_level_and_obstacle_tables_come_from_a_sweep_with_levels(tmp_path):
         rt.update_text(both.replace("vision_y:", "vision_z:"), root=tmp_path)
     with pytest.raises(ValueError, match="terrain="):
         rt.update_text(both.replace('table="levels" ', ""), root=tmp_path)
+
+
+def test_gait_tables_come_from_the_rows_gait(tmp_path):
+    s = _summary("gait_x", {"gait_v4_w1": [0.6, 0.7], "gait_v8_w1": [0.9]})
+    st = lambda m, h=None: dict(mean=m, ci95=h, n=2)  # noqa: E731
+    for name, (cv, h) in (("gait_v4_w1", (0.5, 0.1)), ("gait_v8_w1", (0.45, None))):
+        s["rows"][name]["gait"] = {t: dict(stride_cv_median=st(cv, h), duty_mean_median=st(0.3), speed_median=st(3.6),
+                                           froude_median=st(0.27), cost_of_transport_median=st(1.51),
+                                           at_limit_max_median=st(0.68), dominant_share=st(0.47),
+                                           dominant_gait="irregular, half-bound-like", seeds_with_it=2)
+                                   for t in ("rough", "flat")}
+    (tmp_path / "gait_x").mkdir()
+    (tmp_path / "gait_x" / "summary.json").write_text(json.dumps(s))
+    text = '<!-- sweep-table sweeps="gait_x" table="gait" -->\n<!-- /sweep-table -->\n'
+    out = rt.update_text(text, root=tmp_path)
+    assert "| label of gait_v4_w1 (`gait_v4_w1`) | 2 | 3.60 | 0.27 | 0.50 ± 0.10 | 0.30 | 1.51 | 68 | " \
+           "irregular, half-bound-like (2) | 47 |" in out
+    assert "| 0.45 | " in out and "rough test courses" in out and "flat" not in out
+    assert "flat test courses" in rt.update_text(text.replace('table="gait"', 'table="gait" terrain="flat"'), root=tmp_path)
+    del s["rows"]["gait_v4_w1"]["gait"], s["rows"]["gait_v8_w1"]["gait"]
+    (tmp_path / "gait_x" / "summary.json").write_text(json.dumps(s))
+    with pytest.raises(ValueError, match="measured no gait"):
+        rt.update_text(text, root=tmp_path)

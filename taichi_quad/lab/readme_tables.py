@@ -6,8 +6,10 @@ A table is a block in a Markdown file between two markers, the first naming the 
 under ``experiments/sweeps/``) and, optionally, the rows to show, in order, and ``paper="yes"``
 for two more columns with the paper's Table 1 figures of each row (from
 ``taichi_quad.experiments``), or ``table="levels"`` / ``table="obstacles"`` for a sweep run with
-``--eval-levels``: success and falls per difficulty, or pass rates per obstacle size.  These two
-take several sweeps too; a row ``sweep:name`` picks that sweep's row where two sweeps hold one
+``--eval-levels``: success and falls per difficulty, or pass rates per obstacle size, or
+``table="gait"``: each row's gait on the test courses (speed, Froude number, stride CV, duty
+factor, cost of transport, time at a joint limit, the dominant gait; rough, or ``terrain=``).
+These three take several sweeps too; a row ``sweep:name`` picks that sweep's row where two sweeps hold one
 of the same name, and ``terrain="rough"`` (or ``"flat"``) keeps one table of the two::
 
     <!-- sweep-table sweeps="hard_8M hard_8M_rows" rows="hard_drs hard_blind_drs" -->
@@ -45,7 +47,7 @@ from taichi_quad.sweep import pct as _pct, status_note
 
 SWEEPS = Path("experiments") / "sweeps"  # below the repository's root (--root; default: the working directory)
 BLOCK = re.compile(r"(<!-- sweep-table (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /sweep-table -->)", re.S)
-TABLES = ("rows", "levels", "obstacles")  # a sweep-table's kinds: one row per experiment, success per difficulty, per obstacle
+TABLES = ("rows", "levels", "obstacles", "gait")  # a sweep-table's kinds: one row per experiment, success per difficulty, per obstacle, the gait
 EVAL_BLOCK = re.compile(r"(<!-- eval-table (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /eval-table -->)", re.S)
 
 
@@ -137,7 +139,7 @@ def render_levels(sweeps, names=None, root=SWEEPS, table="levels", terrain=None)
     ``terrain``) or the per-obstacle pass tables (``"obstacles"``) of rows ``names`` (default:
     all; ``sweep:name`` picks one sweep's row of a name that several hold) of ``sweeps``, run
     with ``--eval-levels``."""
-    from taichi_quad.sweep import levels_markdown, obstacles_markdown
+    from taichi_quad.sweep import gait_markdown, levels_markdown, obstacles_markdown
 
     per = {sw: load([sw], root) for sw in sweeps}  # each summary read once
     merged = {k: v for sw in sweeps for k, v in per[sw].items()}  # a later sweep's row replaces, as load's
@@ -161,10 +163,13 @@ def render_levels(sweeps, names=None, root=SWEEPS, table="levels", terrain=None)
     sub = dict(used[0], rows=picked)
     if table == "levels":
         lines = levels_markdown(sub, (terrain,) if terrain else ("rough", "flat"))
+    elif table == "gait":
+        lines = gait_markdown(sub, terrain or "rough")
     else:
         lines = obstacles_markdown(sub)
     if not lines:
-        raise ValueError(f"sweeps {list(sweeps)} have no {table} (run them with --eval-levels)")
+        how = "their trials' evaluations measured no gait" if table == "gait" else "run them with --eval-levels"
+        raise ValueError(f"sweeps {list(sweeps)} have no {table} ({how})")
     src = "; ".join(f"`{s['sweep']}` (commit {s['commit']}, {s['machine']}, {s['date'][:10]}"
                     f"{'' if s.get('complete', True) else ', PARTIAL: trials unfinished'})" for s in used)
     lines = lines[1:] + ["", f"Test courses ({used[0]['interval']}). Sweep{'s' if len(used) > 1 else ''} {src}. "
@@ -223,8 +228,8 @@ def update_text(text: str, root=SWEEPS, repo=None) -> str:
 
     def sub(m):
         a = _args(m.group("args"))
-        if "terrain" in a and a.get("table") != "levels":
-            raise ValueError('sweep-table marker: terrain= goes with table="levels" only')
+        if "terrain" in a and a.get("table") not in ("levels", "gait"):
+            raise ValueError('sweep-table marker: terrain= goes with table="levels" or table="gait" only')
         if a.get("table", "rows") != "rows":
             return m.group(1) + render_levels(a["sweeps"], a.get("rows"), root, a["table"], a.get("terrain")) + m.group(4)
         return m.group(1) + render(a["sweeps"], a.get("rows"), root, a.get("paper", False)) + m.group(4)
