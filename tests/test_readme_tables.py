@@ -195,3 +195,24 @@ def test_gait_tables_come_from_the_rows_gait(tmp_path):
     (tmp_path / "gait_x" / "summary.json").write_text(json.dumps(s))
     with pytest.raises(ValueError, match="measured no gait"):
         rt.update_text(text, root=tmp_path)
+
+
+def test_gait_tables_of_evaluations(tmp_path):
+    g = dict(speed_median=6.18, froude_median=0.78, stride_cv_median=0.458, duty_mean_median=0.23,
+             cost_of_transport_median=3.18, at_limit_max_median=0.116, dominant_gait="irregular, transverse gallop-like",
+             dominant_share=0.99)
+    ev = dict(seed_base=1048576, commit="abc1234", machine="test box",
+              rough=dict(episodes=100, success_rate=0.97, fall_rate=0.0, gait=g),
+              flat=dict(episodes=100, success_rate=0.99, fall_rate=0.01, gait=g))
+    (tmp_path / "e.json").write_text(json.dumps(ev))
+    text = '<!-- gait-table files="e.json" labels="DRS-v6, prior" -->\n<!-- /gait-table -->\n'
+    out = rt.update_text(text, root=tmp_path, repo=tmp_path)
+    assert "| DRS-v6, prior | 97.0 / 99.0 | 0.0 / 1.0 | 6.18 | 0.78 | 0.46 | 0.23 | 3.18 | 12 | " \
+           "irregular, transverse gallop-like (99) |" in out and "commit abc1234" in out
+    assert rt.loose_tables(out) == []
+    with pytest.raises(ValueError, match="labels for"):
+        rt.update_text(text.replace('labels="DRS-v6, prior"', 'labels="a|b"'), root=tmp_path, repo=tmp_path)
+    with pytest.raises(FileNotFoundError):
+        rt.update_text(text.replace("e.json", "nope.json"), root=tmp_path, repo=tmp_path)
+    with pytest.raises(ValueError, match="required"):
+        rt.update_text('<!-- gait-table files="e.json" -->\n<!-- /gait-table -->\n', root=tmp_path, repo=tmp_path)
