@@ -321,7 +321,7 @@ def check_settings(path, settings: dict) -> None:
     for r in read_trials(path):
         c = r.config or {}
         for k in SETTINGS:
-            if k in c and json.loads(json.dumps(c[k])) != settings[k]:
+            if k in c and c[k] != settings[k]:
                 raise ValueError(f"sweep {Path(path).name!r} ran its trials with {k} = {c[k]!r} "
                                  f"({Path(r.path).name}), not {settings[k]!r}: run it with its own settings, "
                                  "or name a new sweep")
@@ -689,11 +689,17 @@ def status_note(r: dict) -> str:
     return f" ({', '.join(parts)})" if parts else ""
 
 
-def pct(d) -> str:
-    """A summary statistic ``{mean, ci95}`` of a rate as "mean ± half-width" in percent ("-" if none)."""
+def stat(d, digits: int = 2, scale: float = 1.0) -> str:
+    """A summary statistic ``{mean, ci95}`` as "mean ± half-width" times ``scale`` ("-" if
+    none; no ± where the half-width is None, for one seed)."""
     if d["mean"] is None:
         return "-"
-    return f"{100 * d['mean']:.1f}" + ("" if d["ci95"] is None else f" ± {100 * d['ci95']:.1f}")
+    return f"{scale * d['mean']:.{digits}f}" + ("" if d["ci95"] is None else f" ± {scale * d['ci95']:.{digits}f}")
+
+
+def pct(d) -> str:
+    """A summary statistic ``{mean, ci95}`` of a rate as "mean ± half-width" in percent ("-" if none)."""
+    return stat(d, 1, 100.0)
 
 
 def markdown(summary: dict) -> str:
@@ -748,12 +754,6 @@ def gait_markdown(summary: dict, terrain: str = "rough") -> list:
     if not rows:
         return []
 
-    def num(d, digits=2, scale=1.0):
-        if d["mean"] is None:
-            return "-"
-        ci = "" if d["ci95"] is None else f" ± {scale * d['ci95']:.{digits}f}"
-        return f"{scale * d['mean']:.{digits}f}{ci}"
-
     lines = ["", f"Gait on the {terrain} test courses (per seed the median over its episodes; mean over seeds, "
                  "± the 95 % t half-width where there are 2 or more):", "",
              "| experiment | seeds | speed m/s | Froude | stride CV | duty factor | cost of transport | "
@@ -762,10 +762,10 @@ def gait_markdown(summary: dict, terrain: str = "rough") -> list:
     for name, r in rows.items():
         g = r["gait"][terrain]
         lines.append(f"| {r['label']} (`{r.get('name', name)}`) | {len(r['seeds'])}{status_note(r)} | "
-                     f"{num(g['speed_median'])} | {num(g['froude_median'])} | {num(g['stride_cv_median'])} | "
-                     f"{num(g['duty_mean_median'])} | {num(g['cost_of_transport_median'])} | "
-                     f"{num(g['at_limit_max_median'], 0, 100)} | {g['dominant_gait']} ({g['seeds_with_it']}) | "
-                     f"{num(g['dominant_share'], 0, 100)} |")
+                     f"{stat(g['speed_median'])} | {stat(g['froude_median'])} | {stat(g['stride_cv_median'])} | "
+                     f"{stat(g['duty_mean_median'])} | {stat(g['cost_of_transport_median'])} | "
+                     f"{stat(g['at_limit_max_median'], 0, 100)} | {g['dominant_gait']} ({g['seeds_with_it']}) | "
+                     f"{stat(g['dominant_share'], 0, 100)} |")
     return lines
 
 

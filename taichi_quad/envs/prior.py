@@ -39,11 +39,15 @@ def pattern_phase(t, phases, freq) -> np.ndarray:
     return np.mod(freq * t - phases, 1.0)
 
 
+def _check_cycle(freq, duty) -> None:
+    if np.any(np.asarray(freq, float) <= 0) or np.any((np.asarray(duty) <= 0) | (np.asarray(duty) >= 1)):
+        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
+
+
 def pattern_stance(t, phases, freq, duty) -> np.ndarray:
     """Which legs (n, 4) the pattern has in stance at time ``t``: theta < ``duty`` (n,)."""
     duty = np.asarray(duty, float).reshape(-1, 1)
-    if np.any(np.asarray(freq, float) <= 0) or np.any((duty <= 0) | (duty >= 1)):
-        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
+    _check_cycle(freq, duty)
     return pattern_phase(t, phases, freq) < duty
 
 
@@ -54,8 +58,7 @@ def pattern_targets(t, phases, freq, duty, hip_amp, knee_amp, stance=DEFAULT_STA
     knee of leg 0, 1, 2, 3."""
     phases = np.atleast_2d(np.asarray(phases, float))
     freq, duty, hip_amp, knee_amp = (np.asarray(v, float).reshape(-1, 1) for v in (freq, duty, hip_amp, knee_amp))
-    if np.any(freq <= 0) or np.any((duty <= 0) | (duty >= 1)):
-        raise ValueError("freq: must be > 0; duty: must be in (0, 1)")
+    _check_cycle(freq, duty)
     theta = pattern_phase(t, phases, freq)  # (n, 4)
     stance_part = theta < duty
     u_st = np.clip(theta / duty, 0.0, 1.0)

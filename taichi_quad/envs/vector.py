@@ -564,11 +564,8 @@ class QuadVecEnv(VectorEnv):
         cfg = self.config
         if not cfg.gait_prior:
             return self.action_to_targets(actions)
-        phases, own_duty = prior_pattern(cfg.gait_prior)
         n = len(actions)
-        base = pattern_targets(self._t * cfg.model.step_dt, phases, np.full(n, cfg.prior_freq),
-                               np.full(n, cfg.prior_duty or own_duty), np.full(n, cfg.prior_hip_amp),
-                               np.full(n, cfg.prior_knee_amp))
+        base = pattern_targets(*self._prior_cycle(n), np.full(n, cfg.prior_hip_amp), np.full(n, cfg.prior_knee_amp))
         half = 0.5 * (self.joint_hi - self.joint_lo)
         return np.clip(base + cfg.prior_residual * half * np.asarray(actions, np.float64), self.joint_lo, self.joint_hi)
 
@@ -576,13 +573,16 @@ class QuadVecEnv(VectorEnv):
         """The legs (n, 4, bool) the gait prior has in stance at each env's current episode time
         (the end of the step just taken; what ``RewardConfig.phase_weight`` compares the foot
         contacts with)."""
-        cfg = self.config
-        if not cfg.gait_prior:
+        if not self.config.gait_prior:
             raise ValueError("prior_stance: this env has no gait prior (EnvConfig.gait_prior)")
+        return pattern_stance(*self._prior_cycle(self.num_envs))
+
+    def _prior_cycle(self, n):
+        """(time, touchdown phases, frequency, duty) of the gait prior's cycle for ``n`` envs at
+        their episode times: the arguments ``pattern_targets`` and ``pattern_stance`` share."""
+        cfg = self.config
         phases, own_duty = prior_pattern(cfg.gait_prior)
-        n = self.num_envs
-        return pattern_stance(self._t * cfg.model.step_dt, phases, np.full(n, cfg.prior_freq),
-                              np.full(n, cfg.prior_duty or own_duty))
+        return self._t * cfg.model.step_dt, phases, np.full(n, cfg.prior_freq), np.full(n, cfg.prior_duty or own_duty)
 
     def targets_to_action(self, targets) -> np.ndarray:
         """The actions (..., 8) whose targets are ``targets`` (rad); inverse of :meth:`action_to_targets`."""

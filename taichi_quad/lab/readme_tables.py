@@ -186,16 +186,24 @@ def render_levels(sweeps, names=None, root=SWEEPS, table="levels", terrain=None)
     return "\n".join(lines) + "\n"
 
 
-def _eval_args(text: str) -> dict:
+def _file_args(text: str, marker: str, keys, required, expected: str) -> dict:
+    """The key="value" arguments of an eval-table or gait-table marker: only ``keys``, each of
+    ``required`` non-empty; an error names the marker and what it expects."""
     out = {}
     for tok in shlex.split(text):
         k, eq, v = tok.partition("=")
-        if not eq or k not in ("file", "labels"):
-            raise ValueError(f"eval-table marker: expected file=\"...\" and optionally labels=\"a|b\", got {tok!r}")
+        if not eq or k not in keys:
+            raise ValueError(f"{marker} marker: expected {expected}, got {tok!r}")
         out[k] = v
-    if not out.get("file"):
-        raise ValueError("eval-table marker: file=\"...\" is required")
+    if not all(out.get(k) for k in required):
+        raise ValueError(f"{marker} marker: " + " and ".join(f'{k}="..."' for k in required) +
+                         (" is" if len(required) == 1 else " are") + " required")
     return out
+
+
+def _eval_args(text: str) -> dict:
+    return _file_args(text, "eval-table", ("file", "labels"), ("file",),
+                      'file="..." and optionally labels="a|b"')
 
 
 def _ci(row, key) -> str:
@@ -231,15 +239,8 @@ def render_eval(path, labels=None) -> str:
 
 
 def _gait_args(text: str) -> dict:
-    out = {}
-    for tok in shlex.split(text):
-        k, eq, v = tok.partition("=")
-        if not eq or k not in ("files", "labels"):
-            raise ValueError(f"gait-table marker: expected files=\"a.json b.json\" and labels=\"a|b\", got {tok!r}")
-        out[k] = v
-    if not out.get("files") or not out.get("labels"):
-        raise ValueError("gait-table marker: files=\"...\" and labels=\"...\" are required")
-    return out
+    return _file_args(text, "gait-table", ("files", "labels"), ("files", "labels"),
+                      'files="a.json b.json" and labels="a|b"')
 
 
 def render_gait_evals(paths, labels) -> str:
