@@ -470,7 +470,10 @@ def run_sweep(names, seeds, sweep_name: str, storage, cpus_per_trial: int = 2, t
                 failure_config=tune.FailureConfig(max_failures=max_failures)))
     grid = tuner.fit()
     write_trial_records(grid)
-    summary = summarise(grid, sweep_name)
+    # a run that kept finished trials from their records holds copies of them (no config.json,
+    # no commit): summarise the folder's records, which prefer the originals and also hold the
+    # trials of earlier runs outside this grid
+    summary = summarise(read_trials(path) if prior else grid, sweep_name)
     _write_summary(path, summary)
     return summary
 

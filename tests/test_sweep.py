@@ -82,6 +82,9 @@ def test_tiny_sweep_retries_a_failing_trial_and_resumes(local_ray, tmp_path):
     # and run again there: the finished trial is reported from its record, not trained again
     s5 = run_sweep(**dict(kw, names=["exp5_drs"]))
     assert s5["rows"]["exp5_drs"]["trials"] == good["trials"]
+    # its summary is the folder's: the kept trial's commit (from the original's config.json),
+    # and the trial outside this run's grid
+    assert s5["commit"] == summary["commit"] and len(s5["rows"]["exp4_static_vx4"]["failed"]) == 1
     originals = [d for d in path.glob("trial_*name=exp5_drs*") if not (d / "prior.txt").is_file()]
     assert len(originals) == 1 and len((originals[0] / "attempts.txt").read_text().splitlines()) == 1
     assert read_sweep("tiny", tmp_path, write=False, source="trials")["rows"]["exp5_drs"]["trials"] == good["trials"]
