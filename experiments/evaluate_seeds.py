@@ -1,8 +1,11 @@
 """Evaluate several training seeds' checkpoints on one course: per checkpoint the success and
 fall rates on ``--episodes`` rough + ``--episodes`` flat courses, each with its 95 % Wilson
 interval over those courses, then the mean and the 95 % t interval over the checkpoints (the
-seeds), as the sweep's summary does.  The output JSON carries its provenance (commit, machine,
-date, command).
+seeds), as the sweep's summary does; likewise the gait of each checkpoint's episodes (its
+``rough_gait`` and ``flat_gait``) and, over the checkpoints, the sweep's gait summary
+(``gait``: stride CV, duty factor, speed, Froude number, cost of transport, time at a joint
+limit, the dominant gait).  The output JSON carries its provenance (commit, machine, date,
+command).
 
     python experiments/evaluate_seeds.py A.pt B.pt C.pt --course challenging --episodes 500 \\
         --out experiments/challenging/easy_drs_on_hard.json
@@ -20,6 +23,7 @@ from taichi_quad.provenance import write_json
 from taichi_quad.rl.evaluate import (EVAL_SEED_BASE, eval_env_config, evaluation_course, flat_rates, load_policy,
                                      policy_course, run_terrains)
 from taichi_quad.stats import t_interval, wilson
+from taichi_quad.sweep import gait_summary
 
 
 def main(argv=None):
@@ -53,6 +57,7 @@ def main(argv=None):
         res = run_terrains(cfg, model, norm, args.episodes, args.seed_base, course=course,
                            envs=envs.setdefault(key, {}))
         row.update(flat_rates(res, ("success_rate", "fall_rate", "mean_speed", "failures")))
+        row.update({f"{t}_gait": res[t]["gait"] for t in ("rough", "flat") if res[t].get("gait")})
         for terrain in ("rough", "flat"):
             n = int(res[terrain]["episodes"])
             for k in ("success_rate", "fall_rate"):
@@ -66,6 +71,8 @@ def main(argv=None):
         agg[key] = dict(mean=m, ci95_half=h, n=n)
     out = dict(label=args.label, course=args.course or "each checkpoint's own", episodes=args.episodes,
                seed_base=args.seed_base, checkpoints=per, summary=agg,
+               gait=gait_summary({i: {t: r[f"{t}_gait"] for t in ("rough", "flat") if f"{t}_gait" in r}
+                                  for i, r in enumerate(per)}),
                command=shlex.join(["python", "experiments/evaluate_seeds.py", *(sys.argv[1:] if argv is None else argv)]))
     print("; ".join(f"{k} {100 * v['mean']:.1f}" + (f" +- {100 * v['ci95_half']:.1f}" if v["ci95_half"] is not None else "")
                     + " %" for k, v in agg.items()))

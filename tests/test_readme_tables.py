@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from taichi_quad.stats import t_interval
+
 from taichi_quad.lab import readme_tables as rt
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -216,3 +218,24 @@ def test_gait_tables_of_evaluations(tmp_path):
         rt.update_text(text.replace("e.json", "nope.json"), root=tmp_path, repo=tmp_path)
     with pytest.raises(ValueError, match="required"):
         rt.update_text('<!-- gait-table files="e.json" -->\n<!-- /gait-table -->\n', root=tmp_path, repo=tmp_path)
+    # an experiments/evaluate_seeds.py file: one row over its seeds, means ± t half-widths
+    from taichi_quad.sweep import gait_summary
+
+    g1 = dict(g, episodes=500)
+    g2 = dict(g1, stride_cv_median=0.358, cost_of_transport_median=3.38, dominant_gait="irregular, half-bound-like")
+    rate = lambda xs: dict(zip(("mean", "ci95_half", "n"), t_interval(xs)))
+    seeds = dict(seed_base=1048576, episodes=500, commit="def5678", machine="test box",
+                 checkpoints=[dict(checkpoint="a.pt"), dict(checkpoint="b.pt")],
+                 summary=dict(rough_success_rate=rate([0.9, 1.0]), flat_success_rate=rate([0.95, 0.95]),
+                              rough_fall_rate=rate([0.02, 0.0]), flat_fall_rate=rate([0.0, 0.0])),
+                 gait=gait_summary({0: dict(rough=g1), 1: dict(rough=g2)}))
+    (tmp_path / "s.json").write_text(json.dumps(seeds))
+    out = rt.update_text('<!-- gait-table files="s.json e.json" labels="W3|P" -->\n<!-- /gait-table -->\n',
+                         root=tmp_path, repo=tmp_path)
+    assert "| W3 (2 seeds) | 95.0 ± 63.5 / 95.0 ± 0.0 | 1.0 ± 12.7 / 0.0 ± 0.0 | 6.18 ± 0.00 | 0.78 ± 0.00 | " \
+           "0.41 ± 0.64 | 0.23 ± 0.00 | 3.28 ± 1.27 | 12 ± 0 | irregular, half-bound-like (1 of 2 seeds; 99 ± 0) |" in out
+    assert "W3: 2 training seeds, 500 + 500 courses each" in out and "| P | 97.0 / 99.0 |" in out
+    del seeds["gait"]
+    (tmp_path / "s.json").write_text(json.dumps(seeds))
+    with pytest.raises(ValueError, match="no gait in its rough evaluations"):
+        rt.update_text('<!-- gait-table files="s.json" labels="W3" -->\n<!-- /gait-table -->\n', root=tmp_path, repo=tmp_path)
