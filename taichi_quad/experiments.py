@@ -106,6 +106,9 @@ for _v in GAIT_SPEEDS:
         EXPERIMENTS[f"gait_v{_v}_{_k}"] = (f"energy reward, {_v} m/s, {_w:g} per W",
                                           f"--preset parallel --reward energy --reward-kw v_target={_v},energy_weight={_w:g} "
                                           "--total-steps 6000000", None, None)
+# the gait map's reference: DRS at 4 m/s (the shipped policy's reward) with the gait map's trainer
+EXPERIMENTS["gait_drs_v4"] = ("DRS, 4 m/s, the gait map's trainer", "--preset parallel --reward drs --total-steps 6000000",
+                              None, None)
 
 
 def flags(name: str, seed=None, total_steps=None) -> list:
