@@ -32,6 +32,7 @@ from taichi_quad.analysis.gait import (classify_gait, gait_stats, obstacle_spans
                                        stance_swing_stats, steady_window, step_contacts, time_spans)
 
 DPI = 150
+FOOTER = []  # the command, commit, machine and date main() stamps on every figure
 JOINTS = [name.replace("hip", "hip ").replace("knee", "knee ") for name in JOINT_NAMES]
 LEG_COLORS = ("tab:blue", "tab:cyan", "tab:red", "tab:orange")
 
@@ -43,6 +44,14 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt, fig, path):
+    """Write ``fig`` with the footer line that names its command, commit and machine."""
+    if FOOTER:
+        fig.text(0.005, 0.002, FOOTER[0], fontsize=5.5, color="0.4", va="bottom")
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
 
 
 def _label(d):
@@ -94,8 +103,7 @@ def fig_gait(d, path):
                       f"{1 / per if np.isfinite(per) else float('nan'):.2f} Hz (CV {stats['stride_cv']:.2f}), duty {duty}; "
                       f"touchdown phase vs leg 0: {ph}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path)
     return name, stats
 
 
@@ -119,8 +127,7 @@ def fig_joints(runs, path, window=4.0):
         axes[-1, col].set_xlabel("time (s)")
     fig.suptitle(f"Joint position commands and actual angles over {window:.0f} s (on plain ground where the course allows)")
     fig.tight_layout(rect=(0, 0, 1, 0.985))
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def fig_velocity(runs, path, v_target=4.0):
@@ -145,8 +152,7 @@ def fig_velocity(runs, path, v_target=4.0):
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def fig_filmstrip(d, kind, path, n_snap=8):
@@ -194,8 +200,7 @@ def fig_filmstrip(d, kind, path, n_snap=8):
                  f"{np.median(np.diff(pick)) * d['step_dt']:.2f} s; LiDAR rays at {d['t'][ray_at]:.2f} s (red: hit)",
                  fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path)
     return True
 
 
@@ -219,8 +224,7 @@ def fig_torque_acc(runs, path):
                 ax.legend(fontsize=8)
     fig.suptitle("Torque and joint acceleration by phase of the leg (whole episode)")
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def get_rollout(policy, seed, rough, out_dir: Path, recollect=False, max_steps=0, course=""):
@@ -268,7 +272,15 @@ def main(argv=None):
     ap.add_argument("--out", default="figures")
     args = ap.parse_args(argv)
     out = Path(args.out)
+    import shlex
+    import sys
+    import time
+
     import taichi_quad as tq
+    from taichi_quad.provenance import git_commit, machine
+
+    command = shlex.join(["python", "analysis/plot_gaits.py", *(sys.argv[1:] if argv is None else argv)])
+    FOOTER[:] = [f"{command} | commit {git_commit()} | {machine()} | {time.strftime('%Y-%m-%d')}"]
 
     if not args.rollout or (args.compare and not args.compare_rollout):
         tq.init(args.arch)
