@@ -172,6 +172,58 @@ def test_phase_reward_in_the_env_follows_the_prior_and_needs_one():
         tq.QuadVecEnv(num_envs=1).prior_stance()
 
 
+def test_touchdown_term_charges_each_prior_stance_window_without_a_touchdown():
+    from taichi_quad.envs.rewards import make_reward
+
+    cfg = RewardConfig(mode="baseline", touchdown_weight=2.0)
+    t = _terms(cfg, missed=np.array([[1, 0, 0, 0], [1, 1, 1, 0]], bool))
+    assert t["touchdown"].tolist() == [-2.0, -6.0]
+    assert "touchdown" not in _terms(RewardConfig(mode="baseline"))
+    with pytest.raises(ValueError, match="missed"):
+        _terms(cfg)
+    with pytest.raises(ValueError, match="touchdown_weight"):
+        RewardConfig(touchdown_weight=-1.0)
+    with pytest.raises(ValueError, match="gait_prior"):
+        tq.EnvConfig(reward=make_reward("baseline", touchdown_weight=1.0))
+    # in the env, against a count from the prior's stance sequence and the foot contacts: a window
+    # (a run of steps in stance) is missed at the step after it if no step of it, nor that one,
+    # had the foot down
+    n, steps = 8, 40
+    env = tq.QuadVecEnv(num_envs=n, config=tq.EnvConfig(reward=make_reward("baseline", touchdown_weight=1.5),
+                                                        gait_prior="transverse_gallop"), autoreset_mode="same_step")
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    st, ct, rw, done = [], [], [], np.zeros(n, bool)
+    for _ in range(steps):
+        info = env.step(rng.uniform(-1, 1, (n, 8)).astype(np.float32))[-1]
+        done |= info["fell"] | info["success"]
+        st.append(env.prior_stance().copy())
+        ct.append(env.last_outputs["foot_contacts"].astype(bool).copy())
+        rw.append(info["reward_touchdown"].copy())
+    st, ct, rw = np.array(st), np.array(ct), np.array(rw)
+    want = np.zeros((steps, n))
+    for e in range(n):
+        for leg in range(4):
+            k = 0
+            while k < steps:
+                if not st[k, e, leg]:
+                    k += 1
+                    continue
+                a = k
+                while k < steps and st[k, e, leg]:
+                    k += 1
+                if k < steps and not ct[a:k + 1, e, leg].any():
+                    want[k, e] -= 1.5
+    live = ~done
+    assert live.any() and np.allclose(rw[:, live], want[:, live])
+    assert (want[:, live] < 0).any() and (want[:, live] == 0).any()  # some windows skipped, some not
+    # a saved state carries the open windows
+    env2 = tq.QuadVecEnv(num_envs=n, config=env.config, autoreset_mode="same_step")
+    env2.set_state_dict(env.get_state_dict())
+    a = rng.uniform(-1, 1, (n, 8)).astype(np.float32)
+    assert np.array_equal(env.step(a)[-1]["reward_touchdown"], env2.step(a)[-1]["reward_touchdown"])
+
+
 # ---------------------------------------------------------------- rewards on crafted states
 def _terms(cfg, **kw):
     n = 2

@@ -93,6 +93,8 @@ class EnvConfig:
                 raise ValueError(f"prior_duty: must be in [0, 1) (0: the pattern's own), got {self.prior_duty!r}")
         elif self.reward.phase_weight > 0:
             raise ValueError("reward phase_weight: rewards agreement with a gait prior's stance phase; set gait_prior too")
+        elif self.reward.touchdown_weight > 0:
+            raise ValueError("reward touchdown_weight: charges the gait prior's skipped stances; set gait_prior too")
 
     @classmethod
     def from_overrides(cls, reward: str = "drs", target: str = "vx", blind: bool = False, gains: str = "default",

@@ -96,6 +96,10 @@ class RewardConfig:
     # in [-phase_weight, phase_weight], after the periodic reward composition of Siekmann et al.
     # 2021; 0: no such term
     phase_weight: float = 0.0
+    # any mode, with a gait prior: touchdown_weight x the number of legs whose stance window in
+    # the prior's cycle ended at this step without the foot touching the ground in it (a skipped
+    # stance, which the phase term charges only for the two or so steps it lasts); 0: no such term
+    touchdown_weight: float = 0.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -109,7 +113,7 @@ class RewardConfig:
         if self.qdd not in ("step", "substep"):
             raise ValueError(f"qdd: expected 'step' or 'substep', got {self.qdd!r}")
         for name in ("c1", "c2", "c3", "c4", "c5", "c6", "c7", "torque_scale", "acc_scale", "energy_weight",
-                     "alive_scale", "phase_weight"):
+                     "alive_scale", "phase_weight", "touchdown_weight"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
@@ -137,12 +141,13 @@ class RewardConfig:
 
 
 def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, tau_max, qdd_sq, contacts,
-                 fell, success, power=None, stance=None) -> Dict[str, np.ndarray]:
+                 fell, success, power=None, stance=None, missed=None) -> Dict[str, np.ndarray]:
     """Per-env reward terms, each already scaled and signed, shape (n,).
 
     tau_abs, qdd_sq: (n, 8); contacts: (n, 4) bool; fell, success: (n,) bool; power: (n,) W
     (needed by the energy mode); stance: (n, 4) bool, the legs a gait prior has in stance
-    (needed by ``phase_weight`` > 0).  The total reward
+    (needed by ``phase_weight`` > 0); missed: (n, 4) bool, the legs whose prior stance window
+    ended at this step without a touchdown (needed by ``touchdown_weight`` > 0).  The total reward
     is the sum of the terms; on a fall every other term is zero and ``fall`` is the penalty
     (the paper's case split).
     """
@@ -188,6 +193,11 @@ def reward_terms(cfg: RewardConfig, *, vx, vy, dx, pitch, pitch_prev, tau_abs, t
             raise ValueError("phase_weight > 0 needs the gait prior's stance phase (stance=...): set EnvConfig.gait_prior")
         agree = np.mean(np.asarray(contacts, bool) == np.asarray(stance, bool), axis=1)
         terms["phase"] = cfg.phase_weight * (2.0 * agree - 1.0)
+    if cfg.touchdown_weight > 0:
+        if missed is None:
+            raise ValueError("touchdown_weight > 0 needs the legs that skipped a prior stance (missed=...): "
+                             "set EnvConfig.gait_prior")
+        terms["touchdown"] = -cfg.touchdown_weight * np.sum(np.asarray(missed, bool), axis=1)
     for k in terms:
         terms[k] = np.where(alive, terms[k], 0.0)
     terms["fall"] = np.where(fell, p_fall, 0.0)

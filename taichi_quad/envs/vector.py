@@ -177,6 +177,10 @@ class QuadVecEnv(VectorEnv):
         self._q = np.zeros((n, N_Q))
         self._qd = np.zeros((n, N_Q))
         self._push = np.zeros(n, bool)
+        # the gait prior's stance at the last step, and which legs touched down in the stance
+        # window now open (RewardConfig.touchdown_weight)
+        self._prior_prev = np.zeros((n, N_LEGS), bool)
+        self._touched = np.zeros((n, N_LEGS), bool)
         self._terrain = None
         self._pool = None
         self._level_pools = None
@@ -320,6 +324,8 @@ class QuadVecEnv(VectorEnv):
         self._push[ids] = True
         self._t[ids] = 0
         self._ret[ids] = 0.0
+        self._prior_prev[ids] = False
+        self._touched[ids] = False
 
     def _fit(self, batch: TerrainBatch) -> TerrainBatch:
         """``batch`` padded to this env's terrain capacities (the simulator's)."""
@@ -444,7 +450,8 @@ class QuadVecEnv(VectorEnv):
                              pitch=self._q[:, 2], pitch_prev=pitch0, tau_abs=tau_abs,
                              tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
                              fell=fell, success=success, power=power,
-                             stance=self.prior_stance() if rc.phase_weight > 0 else None)
+                             stance=self.prior_stance() if rc.phase_weight > 0 else None,
+                             missed=self._skipped_stances(contacts) if rc.touchdown_weight > 0 else None)
         for k in terms:
             terms[k] = np.where(blow | pending, 0.0, terms[k])
         reward = total(terms)
@@ -510,6 +517,7 @@ class QuadVecEnv(VectorEnv):
             terrain={f: getattr(self._terrain, f).copy() for f in _TERRAIN_FIELDS},
             t=self._t.copy(), ret=self._ret.copy(), q=self._q.copy(), qd=self._qd.copy(), feet=self._feet.copy(),
             obs=self._obs.copy(), push=self._push.copy(), last_lidar=self._last_lidar.copy(),
+            prior_prev=self._prior_prev.copy(), touched=self._touched.copy(),
             rng=self.np_random.bit_generator.state, blowup_count=self.blowup_count,
             pool_batch=None if pool._batch is None else {f: getattr(pool._batch, f).copy() for f in _TERRAIN_FIELDS},
             pool_next=pool._next, pending=self._pending.copy(), level=self._level.copy(),
@@ -531,6 +539,8 @@ class QuadVecEnv(VectorEnv):
         self._t, self._ret, self._q, self._qd = d["t"].copy(), d["ret"].copy(), d["q"].copy(), d["qd"].copy()
         self._feet, self._obs, self._push = d["feet"].copy(), d["obs"].copy(), d["push"].copy()
         self._last_lidar = d["last_lidar"].copy()
+        if "touched" in d:  # a state saved before the touchdown record: its windows start afresh
+            self._prior_prev, self._touched = d["prior_prev"].copy(), d["touched"].copy()
         self.np_random.bit_generator.state = d["rng"]
         self.blowup_count = d["blowup_count"]
         self._make_pools()
@@ -576,6 +586,18 @@ class QuadVecEnv(VectorEnv):
         if not self.config.gait_prior:
             raise ValueError("prior_stance: this env has no gait prior (EnvConfig.gait_prior)")
         return pattern_stance(*self._prior_cycle(self.num_envs))
+
+    def _skipped_stances(self, contacts) -> np.ndarray:
+        """The legs (n, 4) whose prior stance window ended at the step just taken with no foot
+        contact in any of its steps (the step that closes it included); advances the record of
+        the open windows."""
+        stance = self.prior_stance()
+        self._touched |= (stance | self._prior_prev) & np.asarray(contacts, bool)
+        ended = self._prior_prev & ~stance
+        missed = ended & ~self._touched
+        self._touched &= ~ended
+        self._prior_prev = stance
+        return missed
 
     def _prior_cycle(self, n):
         """(time, touchdown phases, frequency, duty) of the gait prior's cycle for ``n`` envs at
