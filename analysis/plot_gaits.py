@@ -99,7 +99,7 @@ def fig_gait(d, path):
     per = stats["period"]
     ph = ", ".join(f"{p:.2f}" for p in stats["phase"][1:])
     duty = ", ".join(f"{x:.2f}" for x in stats["duty"])
-    axes[1].set_title(f"Zoom on {w1 - w0:.1f} s (dashed box above). Gait from t > 1.5 s: {name}; stride "
+    axes[1].set_title(f"Zoom on {w1 - w0:.1f} s (dashed box above). Gait from t > 1.5 s: {name};\nstride "
                       f"{1 / per if np.isfinite(per) else float('nan'):.2f} Hz (CV {stats['stride_cv']:.2f}), duty {duty}; "
                       f"touchdown phase vs leg 0: {ph}", fontsize=9)
     fig.tight_layout()
