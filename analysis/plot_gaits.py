@@ -227,9 +227,12 @@ def fig_torque_acc(runs, path):
     _save(plt, fig, path)
 
 
-def get_rollout(policy, seed, rough, out_dir: Path, recollect=False, max_steps=0, course=""):
+def get_rollout(policy, seed, rough, out_dir: Path, recollect=False, max_steps=0, course="", tag=None):
+    """One episode of ``policy`` (cached under ``out_dir/rollouts``); ``course``: a preset's
+    name or a CourseConfig, ``tag`` its name in the cache file (default: ``course``)."""
     name = policy if policy in ro.BUILTIN else Path(policy).stem
-    path = out_dir / "rollouts" / f"{name}_seed{seed}{'' if rough else '_flat'}{'_' + course if course else ''}.npz"
+    tag = course if tag is None else tag
+    path = out_dir / "rollouts" / f"{name}_seed{seed}{'' if rough else '_flat'}{'_' + tag if tag else ''}.npz"
     if path.exists() and not recollect:
         return ro.load(path)
     res = ro.collect(policy, seed, rough, max_steps=max_steps, course=course)
@@ -264,6 +267,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--flat", action="store_true")
     ap.add_argument("--course", default="", help="course preset (default, challenging); default: the policy's own")
+    ap.add_argument("--course-kw", default="", help="CourseConfig keys on top of --course (default: the default "
+                    "preset), e.g. 'n_obstacles=0' for plain ground")
     ap.add_argument("--steps", type=int, default=0, help="stop rollouts after this many steps (0: episode limit)")
     ap.add_argument("--rollout", default="", help="plot this saved rollout instead of collecting")
     ap.add_argument("--compare-rollout", default="")
@@ -287,13 +292,22 @@ def main(argv=None):
     for p in (args.policy, args.compare):
         if p and p not in ro.BUILTIN and not args.rollout and not Path(p).exists():
             ap.error(f"policy file {p} does not exist")
+    course, tag = args.course, args.course
+    if args.course_kw.strip():
+        from taichi_quad.rl.evaluate import evaluation_course
+
+        try:
+            course = evaluation_course(args.course or "default", args.course_kw)
+        except ValueError as exc:
+            ap.error(str(exc))
+        tag = (args.course or "default") + "_" + "".join(c if c.isalnum() else "_" for c in args.course_kw)
     d = ro.load(args.rollout) if args.rollout else get_rollout(args.policy, args.seed, not args.flat, out,
-                                                               args.recollect, args.steps, args.course)
+                                                               args.recollect, args.steps, course, tag)
     others = []
     if args.compare_rollout:
         others.append(ro.load(args.compare_rollout))
     elif args.compare:
-        others.append(get_rollout(args.compare, d["seed"], d["rough"], out, args.recollect, args.steps, args.course))
+        others.append(get_rollout(args.compare, d["seed"], d["rough"], out, args.recollect, args.steps, course, tag))
     written, name, stats = make_all(d, others, out)
     print(f"{_label(d)}: gait {name}, stride period {stats['period']:.3f} s, duty {np.round(stats['duty'], 2)}")
     for p in written:

@@ -97,6 +97,22 @@ def test_plot_gaits_headless(tmp_path):
     assert _png_size(out2 / "gait.png") == (1650, 825)
 
 
+def test_plot_gaits_on_a_course_with_keys(tmp_path):
+    from taichi_quad.analysis.gait import obstacle_spans
+
+    env = dict(os.environ, MPLBACKEND="Agg")
+    cmd = [sys.executable, str(ROOT / "analysis" / "plot_gaits.py"), "--policy", "stand", "--compare", "", "--steps", "20",
+           "--flat", "--out", str(tmp_path)]
+    r = subprocess.run(cmd + ["--course-kw", "n_obstacles=0"], capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (roll,) = (tmp_path / "rollouts").glob("*.npz")
+    assert roll.name == "stand_seed0_flat_default_n_obstacles_0.npz" and obstacle_spans(ro.load(roll)) == []
+    assert _png_size(tmp_path / "gait.png") == (1650, 825)
+    bad = subprocess.run(cmd + ["--course-kw", "no_such_key=1"], capture_output=True, text=True, timeout=600, env=env,
+                         cwd=ROOT)
+    assert bad.returncode == 2 and "no_such_key" in bad.stderr
+
+
 def test_plot_training_overlays_runs(tmp_path):
     for name, slope in (("a", 1.0), ("b", 2.0)):
         (tmp_path / name).mkdir()

@@ -59,3 +59,25 @@ def test_shipped_baseline_crosses_challenging_courses_and_needs_its_eyes():
     # measured at commit time on these courses: 24 / 24 as trained, 0 / 24 blinded
     assert s >= 20, f"only {s} / 24 crossed"
     assert b <= 8, f"with its LiDAR zeroed it still crossed {b} / 24: it no longer uses what it sees"
+
+
+GALLOP = ROOT / "policies" / "gait_gallop.pt"
+
+
+def test_shipped_gallop_runs_a_regular_transverse_gallop_on_plain_ground():
+    """The shipped gait policy (DRS at 6 m/s on the transverse gallop's prior, with the touchdown
+    term; docs/gait.md): on fresh obstacle-free flat courses its footfalls are a regular
+    transverse gallop, and it still crosses the default course."""
+    from taichi_quad.courses import course_config
+
+    assert GALLOP.is_file(), f"{GALLOP} is missing"
+    cfg, model, norm = load_policy(GALLOP)
+    assert "gait_prior=transverse_gallop" in cfg.env_kw and cfg.reward == "drs-v6"
+    plain = run_episodes(cfg, model, norm, False, 12, FRESH_SEED + 3, course=course_config("default", n_obstacles=0))
+    g = plain["gait"]
+    # measured at commit time on 500 + 500 test courses (3 seeds): CV 0.11, "transverse gallop" in 100 %
+    assert round(12 * plain["success_rate"]) >= 11
+    assert g["stride_cv_median"] <= 0.2, g
+    assert g["gaits"].get("transverse gallop", 0) >= 9, g["gaits"]
+    rough = run_episodes(cfg, model, norm, True, 12, FRESH_SEED + 5)
+    assert round(12 * rough["success_rate"]) >= 10, rough["success_rate"]

@@ -70,9 +70,10 @@ def has_gap_and_stump(terrain) -> bool:
 
 def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = False, course: str = "", **env_kw):
     """A one-env QuadVecEnv (no autoreset) for ``ctl``'s env config, reset onto the first course
-    from ``seed`` upwards with a gap and a stump (or the first course if ``any_course``), of
-    preset ``course`` (default: the policy's own).  Returns (env, first observation, the course
-    seed used)."""
+    from ``seed`` upwards with a gap and a stump (or the first course if ``any_course``, or if
+    the course holds fewer than two obstacles), of ``course`` (a preset's name or a
+    CourseConfig; default: the policy's own).  Returns (env, first observation, the course seed
+    used)."""
     import taichi_quad as tq
     from taichi_quad.envs.vector import ensure_taichi
 
@@ -85,6 +86,7 @@ def open_course(ctl: Controller, seed: int, rough: bool, any_course: bool = Fals
     env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset=False, **env_kw, **kw)
     s = seed
     obs, _ = env.reset(seed=s)
+    any_course = any_course or env.config.course.n_obstacles < 2
     while not any_course and not has_gap_and_stump(env.course(0)):
         s += 1
         if s > seed + 1000:
