@@ -235,6 +235,14 @@ def test_gait_tables_of_evaluations(tmp_path):
     assert "| W3 (2 seeds) | 95.0 ± 63.5 / 95.0 ± 0.0 | 1.0 ± 12.7 / 0.0 ± 0.0 | 6.18 ± 0.00 | 0.78 ± 0.00 | " \
            "0.41 ± 0.64 | 0.23 ± 0.00 | 3.28 ± 1.27 | 12 ± 0 | irregular, half-bound-like (1 of 2 seeds; 99 ± 0) |" in out
     assert "W3: 2 training seeds, 500 + 500 courses each" in out and "| P | 97.0 / 99.0 |" in out
+    flat = rt.update_text('<!-- gait-table files="e.json" labels="P" terrain="flat" -->\n<!-- /gait-table -->\n',
+                          root=tmp_path, repo=tmp_path)
+    assert "medians over the flat episodes" in flat and "| P | 97.0 / 99.0 |" in flat
+    with pytest.raises(ValueError, match="no gait in its flat"):  # the seeds file's gait is of rough courses only
+        rt.render_gait_evals([tmp_path / "s.json"], ["W3"], "flat")
+    with pytest.raises(ValueError, match='terrain="rough" or "flat"'):
+        rt.update_text('<!-- gait-table files="e.json" labels="P" terrain="sand" -->\n<!-- /gait-table -->\n',
+                       root=tmp_path, repo=tmp_path)
     del seeds["gait"]
     (tmp_path / "s.json").write_text(json.dumps(seeds))
     with pytest.raises(ValueError, match="no gait in its rough evaluations"):
