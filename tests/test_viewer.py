@@ -53,6 +53,20 @@ def test_play_runs_headless_with_keys_and_a_screenshot(tmp_path):
     assert _count(img, RAY_HIT) > 100  # the LiDAR fan is on again at the end
 
 
+def test_play_runs_a_gait_prior_policy_on_its_prior():
+    from taichi_quad.analysis.play import Player
+
+    pl = Player([ROOT / "policies" / "drs.pt", ROOT / "policies" / "gait_gallop.pt"], rough=True, seed=0)
+    assert pl.env.config.gait_prior == ""
+    pl.press("p")
+    assert pl.policy["name"] == "gait_gallop" and pl.env.config.gait_prior == "transverse_gallop"
+    assert pl.env.config.course == pl.policies[0]["env"].config.course  # the first policy's course
+    for _ in range(75):
+        pl.advance()
+    # on its prior it runs 19.5 m in 3 s at commit time; its residual taken as whole targets, 14.7 m
+    assert pl.outcome == "" and pl.env.state()["q"][0, 0] > 17.0
+
+
 def test_play_without_display_gives_a_one_line_hint(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "analysis" / "play.py")], capture_output=True, text=True,
                        timeout=120, cwd=tmp_path, env=_no_display_env())

@@ -20,6 +20,7 @@ from ..courses import COURSES
 
 ROOT = Path(__file__).resolve().parents[2]
 POLICY_DIR = ROOT / "policies"
+PRIOR_FIELDS = ("gait_prior", "prior_freq", "prior_duty", "prior_hip_amp", "prior_knee_amp", "prior_residual")
 KEYS = {"space": "pause", "right": "step", ".": "step", "r": "restart", "l": "lidar", "p": "policy", "tab": "policy",
         "q": "quit", "escape": "quit"}
 
@@ -52,7 +53,16 @@ class Player:
         kw["config"] = kw["config"].replace(blind=False, curriculum=False)
         if course:
             kw["course"] = course
-        self.env = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset_mode="disabled", **kw)
+        # every policy runs on the first one's course; a policy trained on a gait prior acts as a
+        # residual on it, so it gets an env with its own prior (one env per distinct prior)
+        envs = {}
+        for p in self.policies:
+            own = p["cfg"].env_config()
+            cfg = kw["config"].replace(**{f: getattr(own, f) for f in PRIOR_FIELDS})
+            key = tuple(getattr(cfg, f) for f in PRIOR_FIELDS)
+            if key not in envs:
+                envs[key] = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset_mode="disabled", **dict(kw, config=cfg))
+            p["env"] = envs[key]
         self.renderer = Renderer(*size)
         self.lidar_slice = tq.envs.OBS_LAYOUT["lidar"]
         self.index, self.seed, self.paused, self.show_lidar = 0, seed, False, True
@@ -63,6 +73,11 @@ class Player:
     @property
     def policy(self):
         return self.policies[self.index]
+
+    @property
+    def env(self):
+        """The env the current policy runs in."""
+        return self.policy["env"]
 
     def restart(self, new_course=True):
         if new_course:
