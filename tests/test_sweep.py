@@ -202,7 +202,7 @@ def test_experiment_patterns_expand_in_the_registry_order():
     from taichi_quad.sweep import expand_names
 
     gait = expand_names(["gait_*"])
-    assert gait == [n for n in EXPERIMENTS if n.startswith("gait_")] and len(gait) == 14
+    assert gait == [n for n in EXPERIMENTS if n.startswith("gait_")] and len(gait) == 15  # 7 speeds x 2 weights, DRS
     assert expand_names(["vision_seeing", "vision_*_curriculum", "vision_seeing"])[:2] == ["vision_seeing",
                                                                                           "vision_seeing_curriculum"]
     assert expand_names(["nothing_*"]) == ["nothing_*"]  # then refused by name, as an unknown experiment
