@@ -277,8 +277,9 @@ class Trainer:
                         writer.add_scalar(k, v, self.global_step)
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(sps=f"{m['steps_per_s']:.0f}", ret=f"{m['episode_return'] or float('nan'):.1f}",
-                                    succ=f"{m['success_rate'] if m['success_rate'] is not None else float('nan'):.2f}")
+                    ret, succ = m["episode_return"], m["success_rate"]  # None until an episode has ended
+                    bar.set_postfix(sps=f"{m['steps_per_s']:.0f}", ret="-" if ret is None else f"{ret:.1f}",
+                                    succ="-" if succ is None else f"{succ:.2f}")
                 ck = None
                 new_best = sel.get("new_best", False)
                 if self.iteration % cfg.checkpoint_every == 0 or new_best:  # a best always has its iter_ file
