@@ -65,6 +65,11 @@ def test_play_runs_a_gait_prior_policy_on_its_prior():
         pl.advance()
     # on its prior it runs 19.5 m in 3 s at commit time; its residual taken as whole targets, 14.7 m
     assert pl.outcome == "" and pl.env.state()["q"][0, 0] > 17.0
+    # the prior policy first: the others get envs without its prior (and without its reward's
+    # touchdown term, which needs one)
+    pl2 = Player([ROOT / "policies" / "gait_gallop.pt", ROOT / "policies" / "drs.pt"], rough=True, seed=0)
+    pl2.press("p")
+    assert pl2.policy["name"] == "drs" and pl2.env.config.gait_prior == "" and pl2.env.config.reward.touchdown_weight == 0
 
 
 def test_play_without_display_gives_a_one_line_hint(tmp_path):

@@ -54,12 +54,13 @@ class Player:
         if course:
             kw["course"] = course
         # every policy runs on the first one's course; a policy trained on a gait prior acts as a
-        # residual on it, so it gets an env with its own prior (one env per distinct prior)
+        # residual on it, so it gets an env with its own prior, and its own reward (which may
+        # need the prior; one env per distinct prior and reward)
         envs = {}
         for p in self.policies:
             own = p["cfg"].env_config()
-            cfg = kw["config"].replace(**{f: getattr(own, f) for f in PRIOR_FIELDS})
-            key = tuple(getattr(cfg, f) for f in PRIOR_FIELDS)
+            cfg = kw["config"].replace(reward=own.reward, **{f: getattr(own, f) for f in PRIOR_FIELDS})
+            key = (repr(cfg.reward), *(getattr(cfg, f) for f in PRIOR_FIELDS))
             if key not in envs:
                 envs[key] = tq.QuadVecEnv(num_envs=1, rough=rough, autoreset_mode="disabled", **dict(kw, config=cfg))
             p["env"] = envs[key]
