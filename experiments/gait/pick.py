@@ -20,19 +20,23 @@ KEYS = ("select_gait_stride_cv", "select_gait_cost_of_transport", "select_gait_a
 
 
 def selected_rows(sweep: Path) -> dict:
-    """{experiment: {seed: row}}: each finished original trial's training-log row at its
-    selected iteration, with its checkpoint and selection score."""
+    """{experiment: {seed: row}}: each finished trial's training-log row at its selected
+    iteration, with its checkpoint and selection score (the originals, as the sweep's records
+    name them: :func:`taichi_quad.sweep.finished_trials`)."""
+    from taichi_quad.sweep import finished_trials
+
     out = {}
-    for d in sorted(sweep.glob("trial_*")):
-        if (d / "prior.txt").is_file() or not (d / "eval.json").is_file() or not (d / "metrics.jsonl").is_file():
+    for key, t in finished_trials(sweep).items():
+        d = sweep / t["folder"]
+        if not (d / "eval.json").is_file() or not (d / "metrics.jsonl").is_file():
             continue
-        cfg = json.loads((d / "params.json").read_text())
+        name, seed = key.rsplit(":", 1)
         sel = json.loads((d / "eval.json").read_text()).get("selected") or {}
         rows = [json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
         row = next((r for r in rows if r.get("iteration") == sel.get("iteration")), None)
         if row is None or "select_gait_stride_cv" not in row:
             continue
-        out.setdefault(cfg["name"], {})[int(cfg["seed"])] = dict(
+        out.setdefault(name, {})[int(seed)] = dict(
             {k: row.get(k) for k in KEYS}, score=sel["score"], iteration=sel["iteration"], checkpoint=str(d / "best.pt"))
     return out
 

@@ -446,12 +446,14 @@ class QuadVecEnv(VectorEnv):
         contacts = self._feet
         # mechanical power (W): per joint the step's mean |tau| x |delta q| / step time, summed
         power = np.sum(tau_abs * np.abs(self._q[:, 3:] - joints0), axis=1) / dt
+        # the gait prior's stance now, for the phase and touchdown terms (computed once for both)
+        stance = self.prior_stance() if rc.phase_weight > 0 or rc.touchdown_weight > 0 else None
         terms = reward_terms(rc, vx=(self._q[:, 0] - x0) / dt, vy=(self._q[:, 1] - y0) / dt, dx=self._q[:, 0] - x0,
                              pitch=self._q[:, 2], pitch_prev=pitch0, tau_abs=tau_abs,
                              tau_max=np.array(self.sim.config.torque_limit), qdd_sq=qdd_sq, contacts=contacts,
                              fell=fell, success=success, power=power,
-                             stance=self.prior_stance() if rc.phase_weight > 0 else None,
-                             missed=self._skipped_stances(contacts) if rc.touchdown_weight > 0 else None)
+                             stance=stance if rc.phase_weight > 0 else None,
+                             missed=self._skipped_stances(stance, contacts) if rc.touchdown_weight > 0 else None)
         for k in terms:
             terms[k] = np.where(blow | pending, 0.0, terms[k])
         reward = total(terms)
@@ -587,11 +589,10 @@ class QuadVecEnv(VectorEnv):
             raise ValueError("prior_stance: this env has no gait prior (EnvConfig.gait_prior)")
         return pattern_stance(*self._prior_cycle(self.num_envs))
 
-    def _skipped_stances(self, contacts) -> np.ndarray:
+    def _skipped_stances(self, stance, contacts) -> np.ndarray:
         """The legs (n, 4) whose prior stance window ended at the step just taken with no foot
-        contact in any of its steps (the step that closes it included); advances the record of
-        the open windows."""
-        stance = self.prior_stance()
+        contact in any of its steps (the step that closes it included), given the prior's
+        ``stance`` now (:meth:`prior_stance`); advances the record of the open windows."""
         self._touched |= (stance | self._prior_prev) & np.asarray(contacts, bool)
         ended = self._prior_prev & ~stance
         missed = ended & ~self._touched
